@@ -1,0 +1,37 @@
+"""relight: colour reflection and relighting with the bilinear operators of Granier & Damez (2004).
+
+The public API is flat; see docs/api.md. ``import relight`` loads numpy only: OCIO, numba and
+colour-science are imported where a computation needs them.
+"""
+
+from .coefficients import Coefficients, coefficients
+from .operators import (
+    DEFAULT_THRESHOLD,
+    IllConditionedWarning,
+    apply_matrix,
+    conditioning,
+    divide,
+    divide_multiply,
+    division_matrix,
+    multiplication_matrix,
+    multiply,
+)
+from .spaces import spaces, working_space
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DEFAULT_THRESHOLD",
+    "Coefficients",
+    "IllConditionedWarning",
+    "apply_matrix",
+    "coefficients",
+    "conditioning",
+    "divide",
+    "divide_multiply",
+    "division_matrix",
+    "multiplication_matrix",
+    "multiply",
+    "spaces",
+    "working_space",
+]

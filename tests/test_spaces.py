@@ -1,0 +1,45 @@
+import colour
+import numpy as np
+import pytest
+
+import relight
+from relight.spaces import working_space
+
+
+@pytest.mark.parametrize(
+    ("name", "colourspace"),
+    [("lin_rec709", "ITU-R BT.709"), ("lin_rec2020", "ITU-R BT.2020"), ("lin_p3d65", "P3-D65")],
+)
+def test_d65_spaces_match_colour_science(name, colourspace):
+    m = working_space(name).rgb_to_xyz
+    np.testing.assert_allclose(m, colour.RGB_COLOURSPACES[colourspace].matrix_RGB_to_XYZ, atol=2e-6)
+
+
+@pytest.mark.parametrize("name", ["ACEScg", "lin_ap1", "ACES2065-1"])
+def test_aces_spaces_are_their_primaries_adapted_to_d65_with_bradford(name):
+    cs = colour.RGB_COLOURSPACES["ACEScg" if name != "ACES2065-1" else "ACES2065-1"]
+    d65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
+    cat = colour.adaptation.matrix_chromatic_adaptation_VonKries(
+        colour.xy_to_XYZ(cs.whitepoint), colour.xy_to_XYZ(d65), "Bradford"
+    )
+    np.testing.assert_allclose(working_space(name).rgb_to_xyz, cat @ cs.matrix_RGB_to_XYZ, atol=2e-5)
+
+
+def test_aliases_resolve_to_the_same_space():
+    assert working_space("lin_ap1").name == working_space("ACEScg").name == "ACEScg"
+    assert working_space("lin_rec709").name == "Linear Rec.709 (sRGB)"
+
+
+def test_space_list_holds_only_scene_linear_spaces():
+    names = relight.spaces()
+    assert "ACEScg" in names and "Linear Rec.709 (sRGB)" in names
+    assert "ACEScct" not in names and "Raw" not in names
+
+
+def test_missing_config_file_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match="not found"):
+        working_space("ACEScg", config=tmp_path / "none.ocio")
+    bad = tmp_path / "bad.ocio"
+    bad.write_text("ocio_profile_version: 2\nroles: [\n")
+    with pytest.raises(ValueError, match="cannot read"):
+        working_space("ACEScg", config=bad)
