@@ -64,7 +64,9 @@ def comparison_table(a, b) -> str:
     diff = np.abs(a.K - b.K)
     e, c, d = np.unravel_index(diff.argmax(), diff.shape)
     rows.append("")
-    rows.append(f"max |difference| = {diff.max():.6f} at k^{'rgb'[c]}_({'rgb'[e]},{'rgb'[d]}); mean = {diff.mean():.6f}")
+    rows.append(
+        f"max |difference| = {diff.max():.6f} at k^{'rgb'[c]}_({'rgb'[e]},{'rgb'[d]}); mean = {diff.mean():.6f}"
+    )
     return "\n".join(rows)
 
 
@@ -75,11 +77,18 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("coefficients", help="print the 27 bilinear coefficients of a working space")
-    p.add_argument("--space", default="lin_rec709", help="working space of the OCIO config, or a preset "
-                   "(iso_rgb_rr5227, classical); default lin_rec709")
+    p.add_argument(
+        "--space",
+        default="lin_rec709",
+        help="working space of the OCIO config, or a preset (iso_rgb_rr5227, classical); default lin_rec709",
+    )
     p.add_argument("--cmfs", default="1931", help="CIE observer: 1931 (2°, default), 1964 (10°), 2015 (2°)")
-    p.add_argument("--white", default="D65", help="white whose SPD weights the inner products: D65 "
-                   "(default; the white of the config's spaces) or E (the paper's unweighted form)")
+    p.add_argument(
+        "--white",
+        default="D65",
+        help="white whose SPD weights the inner products: D65 "
+        "(default; the white of the config's spaces) or E (the paper's unweighted form)",
+    )
     p.add_argument("--config", help="an OCIO config file (default: OCIO's built-in studio config)")
     control = p.add_mutually_exclusive_group()
     control.add_argument("--alpha", type=_triple, help="energy transferred to r,g,b (section 6), e.g. 0,0,1")

@@ -53,16 +53,16 @@ def test_float32_stays_float32_and_a_constant_does_not_promote(rec709, rng):
     assert relight.multiply(np.ones((2, 3), int), [1, 2, 3], rec709).dtype == np.float64  # integers: float64
 
 
-@pytest.mark.parametrize(("sa", "sb"), [((6, 3), (6, 3)), ((2, 3, 3), (2, 3, 3)), ((2, 3, 3), (3, 3)), ((4, 1, 3), (1, 5, 3))])
+@pytest.mark.parametrize(
+    ("sa", "sb"), [((6, 3), (6, 3)), ((2, 3, 3), (2, 3, 3)), ((2, 3, 3), (3, 3)), ((4, 1, 3), (1, 5, 3))]
+)
 def test_broadcasting_matches_a_reference_einsum(K, rng, sa, sb):
     a, b = rng.random(sa), rng.random(sb)
     expected = np.einsum("...e,ecd,...d->...c", a, K.K, b)
     np.testing.assert_allclose(relight.multiply(a, b, K), expected, rtol=1e-12)
     c = expected + 0.0
     a_full = np.broadcast_to(a, expected.shape) + 0.5
-    np.testing.assert_allclose(
-        relight.multiply(relight.divide(c, a_full, K), a_full, K), c, rtol=1e-6, atol=1e-9
-    )
+    np.testing.assert_allclose(relight.multiply(relight.divide(c, a_full, K), a_full, K), c, rtol=1e-6, atol=1e-9)
 
 
 def test_constant_operand_is_one_matrix_on_every_pixel(K, rng):
