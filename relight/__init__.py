@@ -5,6 +5,9 @@ colour-science are imported where a computation needs them.
 """
 
 from .coefficients import Coefficients, coefficients
+from .engine import plan_relight, relight
+from .methods import get as get_method
+from .methods import methods
 from .operators import (
     DEFAULT_THRESHOLD,
     IllConditionedWarning,
@@ -30,8 +33,12 @@ __all__ = [
     "divide",
     "divide_multiply",
     "division_matrix",
+    "get_method",
+    "methods",
     "multiplication_matrix",
     "multiply",
+    "plan_relight",
+    "relight",
     "spaces",
     "working_space",
 ]

@@ -3,8 +3,8 @@
 numba, because no library applies a *different* 3x3 matrix to every pixel, and because for one shared
 matrix it measured faster than OpenCV, OCIO and numpy (``benchmarks/bench_operators.py``).
 Pixels are interleaved (N, 3) rows. The per-pixel kernels copy a block of pixels into planar scratch
-rows so that the arithmetic runs on contiguous lanes (AVX2), then write the block back: 2x faster
-than scalar code on interleaved pixels.
+rows so that the arithmetic runs on contiguous lanes (AVX2), then write the block back from a separate scratch
+(reading and writing the same scratch rows defeats vectorisation).
 
 ``fastmath`` leaves out ``nnan``/``ninf`` so that NaN and Inf keep IEEE semantics and stay local to
 their pixels.
@@ -16,8 +16,8 @@ import numba
 import numpy as np
 
 FAST = {"contract", "arcp", "afn", "reassoc", "nsz"}
-BLOCK = 256  # pixels per planar block: the scratch rows stay in L1
 SQRT27 = 27.0**0.5
+BLOCK = 256  # pixels per planar block: the scratch rows stay in L1
 
 
 @numba.njit(parallel=True, fastmath=FAST, cache=True)
@@ -52,12 +52,10 @@ def _product(a0, a1, a2, k, x0, x1, x2):  # pragma: no cover - compiled
 def _quotient(a0, a1, a2, k, x0, x1, x2, tau):  # pragma: no cover - compiled
     """(sum_e a_e K_e)⁻¹ @ x by the adjugate, and whether the matrix is well conditioned.
 
-    The divisor is scaled to max |a_e| = 1 first so that det and the norm stay in float32 range for
-    HDR values. Conditioned means 3√3 |det A| / ||A||_F³ >= tau (1 for a scaled rotation, 0 singular).
+    Conditioned means 3√3 |det A| / ||A||_F³ > tau (1 for a scaled rotation, 0 singular). Written
+    with ||A||_F³ rather than its square so that float32 holds divisors up to about 1e12; beyond, the
+    test overflows to False and the caller redoes the pixel in float64.
     """
-    s = max(abs(a0), abs(a1), abs(a2))
-    inv_s = 1.0 / s
-    a0, a1, a2 = a0 * inv_s, a1 * inv_s, a2 * inv_s
     m00 = a0 * k[0, 0, 0] + a1 * k[1, 0, 0] + a2 * k[2, 0, 0]
     m01 = a0 * k[0, 0, 1] + a1 * k[1, 0, 1] + a2 * k[2, 0, 1]
     m02 = a0 * k[0, 0, 2] + a1 * k[1, 0, 2] + a2 * k[2, 0, 2]
@@ -79,8 +77,8 @@ def _quotient(a0, a1, a2, k, x0, x1, x2, tau):  # pragma: no cover - compiled
     det = m00 * c00 + m01 * c10 + m02 * c20
     norm2 = m00 * m00 + m01 * m01 + m02 * m02 + m10 * m10 + m11 * m11 + m12 * m12
     norm2 += m20 * m20 + m21 * m21 + m22 * m22
-    ok = SQRT27 * abs(det) >= tau * norm2 * np.sqrt(norm2)  # False for NaN, too
-    f = inv_s / det
+    ok = SQRT27 * abs(det) > tau * norm2 * np.sqrt(norm2)  # False for NaN and for A = 0
+    f = 1.0 / det
     y0 = (c00 * x0 + c01 * x1 + c02 * x2) * f
     y1 = (c10 * x0 + c11 * x1 + c12 * x2) * f
     y2 = (c20 * x0 + c21 * x1 + c22 * x2) * f
@@ -99,11 +97,12 @@ def multiply_pixels(a, b, k, out):  # pragma: no cover - compiled
             for ch in range(3):
                 p[ch, j] = a[lo + j, ch]
                 p[3 + ch, j] = b[lo + j, ch]
+        o = np.empty((3, BLOCK), dtype=out.dtype)
         for j in range(w):
-            p[0, j], p[1, j], p[2, j] = _product(p[0, j], p[1, j], p[2, j], k, p[3, j], p[4, j], p[5, j])
+            o[0, j], o[1, j], o[2, j] = _product(p[0, j], p[1, j], p[2, j], k, p[3, j], p[4, j], p[5, j])
         for j in range(w):
             for ch in range(3):
-                out[lo + j, ch] = p[ch, j]
+                out[lo + j, ch] = o[ch, j]
 
 
 @numba.njit(parallel=True, fastmath=FAST, cache=True)
@@ -119,13 +118,14 @@ def divide_pixels(c, a, k, tau, out, bad):  # pragma: no cover - compiled
             for ch in range(3):
                 p[ch, j] = a[lo + j, ch]
                 p[3 + ch, j] = c[lo + j, ch]
+        o = np.empty((3, BLOCK), dtype=out.dtype)
         for j in range(w):
             y0, y1, y2, ok = _quotient(p[0, j], p[1, j], p[2, j], k, p[3, j], p[4, j], p[5, j], tau)
-            p[0, j], p[1, j], p[2, j] = y0, y1, y2
+            o[0, j], o[1, j], o[2, j] = y0, y1, y2
             flag[j] = 0 if ok else 1
         for j in range(w):
             for ch in range(3):
-                out[lo + j, ch] = p[ch, j]
+                out[lo + j, ch] = o[ch, j]
             bad[lo + j] = flag[j]
 
 
@@ -143,11 +143,12 @@ def divide_multiply_pixels(c, a, b, k, tau, out, bad):  # pragma: no cover - com
                 p[ch, j] = a[lo + j, ch]
                 p[3 + ch, j] = b[lo + j, ch]
                 p[6 + ch, j] = c[lo + j, ch]
+        o = np.empty((3, BLOCK), dtype=out.dtype)
         for j in range(w):
             y0, y1, y2, ok = _quotient(p[0, j], p[1, j], p[2, j], k, p[6, j], p[7, j], p[8, j], tau)
-            p[0, j], p[1, j], p[2, j] = _product(p[3, j], p[4, j], p[5, j], k, y0, y1, y2)
+            o[0, j], o[1, j], o[2, j] = _product(p[3, j], p[4, j], p[5, j], k, y0, y1, y2)
             flag[j] = 0 if ok else 1
         for j in range(w):
             for ch in range(3):
-                out[lo + j, ch] = p[ch, j]
+                out[lo + j, ch] = o[ch, j]
             bad[lo + j] = flag[j]

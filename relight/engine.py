@@ -1,0 +1,170 @@
+"""The relighting engine: plan a relight once, then apply it to pixels (paper, section 7.2).
+
+``relight(pixels, source, target, space=..., method=...)`` divides the pixels by the old illuminant and
+multiplies them by the new one. With global lights every method is one 3x3 matrix in the working
+space; conversions from and to the pixels' own colour space are folded into it when that space is
+linear, so the whole relight is one pass of :func:`relight.apply_matrix`. Image-map lights and encoded
+colour spaces take the per-pixel path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import methods as registry
+from .methods import fmt
+from .operators import DEFAULT_THRESHOLD, apply_matrix
+
+
+@dataclass(frozen=True, eq=False)
+class RelightPlan:
+    """A planned relight: the method's plan in the working space plus the conversions around it."""
+
+    method: str
+    space: object  # WorkingSpace
+    source: object  # Illuminant
+    target: object  # Illuminant
+    plan: registry.Plan
+    to_working: np.ndarray | None = None  # input space -> working space, when both are linear
+    from_working: np.ndarray | None = None
+    input_space: str | None = None
+    encoded_input: bool = False
+    config: object = None  # the OCIO config, for encoded input spaces
+
+    @property
+    def matrix(self) -> np.ndarray | None:
+        """The whole relight as one 3x3 matrix on the input pixels, when it is linear."""
+        if self.plan.matrix is None or self.encoded_input:
+            return None
+        if self.to_working is None:
+            return self.plan.matrix
+        return self.from_working @ self.plan.matrix @ self.to_working
+
+    def describe(self) -> str:
+        lines = [
+            f"method: {self.method} ({self.plan.description})",
+            f"working space: {self.space.name}",
+            f"old illuminant: {self.source.name}  rgb {fmt(self.source.rgb)}",
+            f"new illuminant: {self.target.name}  rgb {fmt(self.target.rgb)}",
+        ]
+        if self.input_space:
+            lines.append(
+                f"pixels in: {self.input_space}{' (encoded: linearised through OCIO)' if self.encoded_input else ''}"
+            )
+        if self.matrix is not None:
+            lines.append("matrix (column vectors, out = M @ in):")
+            lines.extend("  " + "  ".join(f"{v: .8f}" for v in row) for row in self.matrix)
+        lines.extend(f"warning: {w}" for w in self.plan.warnings)
+        return "\n".join(lines)
+
+    def apply(self, pixels, out=None) -> np.ndarray:
+        """Relight (..., 3) pixels; float32 stays float32. ``out`` may be ``pixels`` for a global relight."""
+        m = self.matrix
+        if m is not None:
+            return apply_matrix(pixels, m, out=out)
+        pixels = np.asarray(pixels)
+        dtype = pixels.dtype if pixels.dtype in (np.float32, np.float64) else np.float32
+        work = _ocio_apply(self, pixels.astype(dtype, copy=True), inverse=False)
+        if self.plan.matrix is not None:
+            work = apply_matrix(work, self.plan.matrix, out=work)
+        else:
+            work = self.plan.per_pixel(work)
+        work = _ocio_apply(self, work, inverse=True)
+        if out is not None:
+            out[...] = work
+            return out
+        return work
+
+
+def _ocio_apply(rp: RelightPlan, pixels: np.ndarray, inverse: bool) -> np.ndarray:
+    """Linearise (or re-encode) pixels of an encoded input space through the OCIO config."""
+    if not rp.encoded_input:
+        if rp.to_working is not None:
+            return apply_matrix(pixels, rp.from_working if inverse else rp.to_working)
+        return pixels
+    import PyOpenColorIO as ocio
+
+    src, dst = (rp.space.name, rp.input_space) if inverse else (rp.input_space, rp.space.name)
+    cpu = rp.config.getProcessor(src, dst).getDefaultCPUProcessor()
+    flat = np.ascontiguousarray(pixels, dtype=np.float32).reshape(-1, 3)
+    cpu.apply(ocio.PackedImageDesc(flat, flat.shape[0], 1, 3))
+    return flat.reshape(pixels.shape).astype(pixels.dtype, copy=False)
+
+
+def plan_relight(
+    source,
+    target,
+    *,
+    space="lin_rec709",
+    method="bilinear",
+    input_space=None,
+    coefficients=None,
+    alpha=None,
+    blend=None,
+    config=None,
+    cmfs="CIE 1931 2 Degree Standard Observer",
+    threshold=DEFAULT_THRESHOLD,
+    shape=None,
+) -> RelightPlan:
+    """Resolve everything a relight needs, once: the space, the lights, the method's matrix or kernel.
+
+    ``shape`` (height, width) resamples image-map illuminants to the image.
+    """
+    from .coefficients import Coefficients
+    from .coefficients import coefficients as load_coefficients
+    from .illuminants import resample_map, resolve
+    from .spaces import is_scene_linear, load_config, working_space
+
+    cfg = load_config(config)
+    ws = working_space(space, config=cfg)
+    src, dst = resolve(source, ws, cmfs=cmfs), resolve(target, ws, cmfs=cmfs)
+    if shape is not None:
+        src, dst = (_fit_map(light, shape, resample_map) for light in (src, dst))
+    method_obj = registry.get(method)
+    k = coefficients
+    if isinstance(k, str):
+        k = load_coefficients(k, cmfs=cmfs, config=cfg)
+    if (alpha is not None or blend is not None) and method_obj.name != "bilinear":
+        raise ValueError("--alpha and --blend control the bilinear method only")
+    if alpha is not None or blend is not None:
+        k = k if isinstance(k, Coefficients) else registry.coefficients_for(registry.Context(ws, cmfs=cmfs))
+        k = k.with_transfer(alpha) if alpha is not None else k.blend(blend)
+    ctx = registry.Context(ws, coefficients=k, threshold=threshold, cmfs=cmfs)
+    plan = method_obj.plan(src, dst, ctx)
+
+    rp = dict(method=method_obj.name, space=ws, source=src, target=dst, plan=plan, config=cfg)
+    if input_space is not None:
+        cs = cfg.getColorSpace(str(input_space))
+        if cs is None:
+            raise ValueError(f"unknown input colour space {input_space!r} in {cfg.getName() or 'the config'}")
+        if cs.getName() != ws.name:
+            rp["input_space"] = cs.getName()
+            if is_scene_linear(cs):
+                to_working = np.linalg.inv(ws.rgb_to_xyz) @ working_space(cs.getName(), config=cfg).rgb_to_xyz
+                rp.update(to_working=to_working, from_working=np.linalg.inv(to_working))
+            else:
+                rp["encoded_input"] = True
+    return RelightPlan(**rp)
+
+
+def _fit_map(light, shape, resample_map):
+    if light.map is None or tuple(light.map.shape[:2]) == tuple(shape):
+        return light
+    import dataclasses
+
+    return dataclasses.replace(light, map=resample_map(light.map, *shape))
+
+
+def relight(pixels, source, target, *, space="lin_rec709", method="bilinear", out=None, **options) -> np.ndarray:
+    """Relight ``pixels`` (..., 3) lit by ``source`` as if lit by ``target``.
+
+    ``pixels`` are in the working space ``space`` unless ``input_space=`` names another colour space
+    of the config. Illuminants take every form of :func:`relight.illuminants.resolve`. Other options:
+    ``method`` (see :func:`relight.methods`), ``coefficients`` (a preset name or ``Coefficients``),
+    ``alpha``/``blend`` (bilinear control), ``config``, ``cmfs``, ``threshold``.
+    """
+    pixels = np.asarray(pixels)
+    shape = pixels.shape[:2] if pixels.ndim == 3 else None
+    return plan_relight(source, target, space=space, method=method, shape=shape, **options).apply(pixels, out=out)
