@@ -1,11 +1,12 @@
 """relight: colour reflection and relighting with the bilinear operators of Granier & Damez (2004).
 
-The public API is flat; see docs/api.md. ``import relight`` loads numpy only: OCIO, numba and
+The public API is flat; the README shows it. ``import relight`` loads numpy only: OCIO, numba and
 colour-science are imported where a computation needs them.
 """
 
 from .coefficients import Coefficients, coefficients
 from .engine import plan_relight, relight
+from .illuminants import names as illuminants
 from .methods import get as get_method
 from .methods import methods
 from .operators import (
@@ -34,6 +35,7 @@ __all__ = [
     "divide_multiply",
     "division_matrix",
     "get_method",
+    "illuminants",
     "methods",
     "multiplication_matrix",
     "multiply",
