@@ -1,5 +1,6 @@
 """Illuminant forms, each checked against an independent colour-science computation."""
 
+import importlib
 import itertools
 import subprocess
 import sys
@@ -7,8 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from relight import illuminants
 from relight.spaces import working_space
+
+illuminants = importlib.import_module("relight.illuminants")  # relight.illuminants is also the listing function
 
 colour = pytest.importorskip("colour")
 

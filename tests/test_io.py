@@ -1,0 +1,576 @@
+"""Files through OpenImageIO without loss, and safely (relight.io)."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+import pytest
+
+from relight import io as rio
+
+SAMPLES = Path("/work/shared/data/openexr-images")
+SAMPLE_FILES = sorted(SAMPLES.glob("*.exr"))
+# Attributes OpenImageIO's writer adds or cannot write (EXR preview images).
+WRITER_NOISE = {"DateTime", "thumbnail_width", "thumbnail_height", "thumbnail_nchannels"}
+needs_samples = pytest.mark.skipif(not SAMPLE_FILES, reason="sample EXRs not present")
+
+
+def native_channels(path: Path) -> list[dict[str, np.ndarray]]:
+    """Every channel of every part, read by OpenImageIO alone in its own pixel type."""
+    inp = oiio.ImageInput.open(str(path))
+    assert inp is not None, oiio.geterror()
+    parts, sub = [], 0
+    while inp.seek_subimage(sub, 0):
+        spec = inp.spec()
+        formats = rio._channel_formats(spec)
+        parts.append({name: inp.read_image(sub, 0, c, c + 1, formats[c]) for c, name in enumerate(spec.channelnames)})
+        sub += 1
+    inp.close()
+    return parts
+
+
+def specs(path: Path) -> list[oiio.ImageSpec]:
+    inp = oiio.ImageInput.open(str(path))
+    out, sub = [], 0
+    while inp.seek_subimage(sub, 0):
+        out.append(oiio.ImageSpec(inp.spec()))
+        sub += 1
+    inp.close()
+    return out
+
+
+def attributes(spec: oiio.ImageSpec) -> dict:
+    return {a.name: a.value for a in spec.extra_attribs if a.name not in WRITER_NOISE}
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def write_with_oiio(path: Path, parts: list[tuple[oiio.ImageSpec, np.ndarray]]) -> None:
+    """A fixture file written by OpenImageIO alone, one (spec, pixels) per part."""
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), tuple(spec for spec, _ in parts)), out.geterror()
+    for k, (spec, pixels) in enumerate(parts):
+        assert k == 0 or out.open(str(path), spec, "AppendSubimage"), out.geterror()
+        assert out.write_image(pixels), out.geterror()
+    assert out.close()
+
+
+def rgb_spec(w=32, h=24, fmt="half", names=("R", "G", "B", "A"), **attrs) -> oiio.ImageSpec:
+    spec = oiio.ImageSpec(w, h, len(names), fmt)
+    spec.channelnames = names
+    for k, v in attrs.items():
+        spec.attribute(k, v)
+    return spec
+
+
+def relit(image: rio.Image, gain=(2.0, 0.5, 1.25)) -> rio.Image:
+    """Change the colour channels only, as the engine would."""
+    for part in image.parts:
+        for _, idx in rio.colour_channel_groups(part.spec):
+            part.pixels[..., idx] *= np.asarray(gain, part.pixels.dtype)
+    return image
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(5227)
+
+
+# ---------------------------------------------------------------- real samples
+
+
+@needs_samples
+@pytest.mark.parametrize("src", SAMPLE_FILES, ids=lambda p: p.name)
+def test_sample_exr_round_trip_is_exact(src, tmp_path):
+    dst = tmp_path / src.name
+    rio.write_image(dst, rio.read_image(src))
+    for a, b in zip(native_channels(src), native_channels(dst), strict=True):
+        assert list(a) == list(b)
+        assert all(same_bits(a[n], b[n]) for n in a)
+    (sa,), (sb,) = specs(src), specs(dst)
+    assert attributes(sb) == attributes(sa)  # compression, camera metadata, chromaticities...
+    assert (sb.full_width, sb.full_height, sb.x, sb.y) == (sa.full_width, sa.full_height, sa.x, sa.y)
+
+
+@needs_samples
+def test_sample_metadata_is_read():
+    image = rio.read_image(SAMPLES / "ScanLines_Carrots.exr")
+    (part,) = image.parts
+    assert image.format_name == "openexr"
+    assert part.pixels.dtype == np.float32 and part.pixels.shape == (400, 600, 4)
+    assert part.formats == ("half",) * 4
+    assert part.spec.getattribute("cameraModel") == "SLT-A99"
+    assert rio.detected_space(part.spec)[0] == "ACES2065-1"
+
+
+@needs_samples
+def test_rec709_sample_uses_openexr_default():
+    image = rio.read_image(SAMPLES / "Chromaticities_Rec709.exr")
+    spec = image.parts[0].spec
+    assert spec.getattribute("chromaticities") is None  # the file relies on OpenEXR's default
+    assert rio.detected_space(spec, image.format_name)[0] == "lin_rec709"
+    assert rio.detected_space(spec)[0] is None
+
+
+# ---------------------------------------------------------------- multi-part, types, channels
+
+
+def multipart_file(path: Path, rng) -> None:
+    """Part 0: RGBA half + Z float + diffuse.RGB half + id uint, offset data window, PIZ, custom attribute.
+    Part 1: a float data part. Part 2: ids only, uint, full 32-bit range."""
+    h, w = 24, 40
+    names = ("R", "G", "B", "A", "Z", "diffuse.R", "diffuse.G", "diffuse.B", "id")
+    beauty = rgb_spec(w, h, "half", names, compression="piz", name="beauty")
+    beauty.attribute("studio:shot", "sq010_sh0420")
+    beauty.attribute("studio:take", 7)
+    beauty.channelformats = tuple(oiio.TypeDesc(t) for t in ["half"] * 4 + ["float"] + ["half"] * 3 + ["uint"])
+    beauty.x, beauty.y, beauty.full_x, beauty.full_y, beauty.full_width, beauty.full_height = 5, 3, 0, 0, 64, 32
+    px = rng.normal(0.5, 2.0, (h, w, 9)).astype(np.float16).astype(np.float32)
+    px[..., 4] = rng.uniform(0.1, 1e4, (h, w))  # Z: full float precision
+    px[0, 0, :4] = [np.nan, np.inf, -0.0, 65504.0]
+    ids = rng.integers(0, 2**24 + 1, (h, w)).astype(np.uint32)  # exact beside float channels up to 2**24
+    px[..., 8] = ids / np.float32(4294967295)
+    depth = rgb_spec(w, h, "float", ("Z",), compression="zip", name="depth")
+    idpart = rgb_spec(w, h, "uint", ("objectId",), compression="none", name="ids")
+    for spec in (depth, idpart):  # OpenEXR: every part shares the display window
+        spec.full_width, spec.full_height = beauty.full_width, beauty.full_height
+    big = rng.integers(0, 2**32, (h, w, 1), dtype=np.uint64).astype(np.uint32)
+    write_with_oiio(
+        path,
+        [(beauty, px), (depth, rng.uniform(0, 100, (h, w, 1)).astype(np.float32)), (idpart, big)],
+    )
+    stored = native_channels(path)
+    assert same_bits(stored[0]["id"][..., 0], ids)  # the fixture holds what we meant
+    assert same_bits(stored[2]["objectId"], big)
+
+
+def test_multipart_keeps_data_channels_bit_for_bit(tmp_path, rng):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    multipart_file(src, rng)
+    image = rio.read_image(src)
+    assert [p.pixels.dtype for p in image.parts] == [np.float32, np.float32, np.uint32]
+    names = image.parts[0].channel_names  # OIIO's order: unlayered channels first, then layers
+    assert rio.colour_channel_groups(image.parts[0].spec) == [
+        ("", [names.index(c) for c in "RGB"]),
+        ("diffuse.", [names.index("diffuse." + c) for c in "RGB"]),
+    ]
+    rio.write_image(dst, relit(image))
+
+    before, after = native_channels(src), native_channels(dst)
+    for a, b in zip(before, after, strict=True):
+        assert list(a) == list(b)  # names and order
+        for name in a:
+            is_colour = name.rpartition(".")[2] in "RGB" and name not in ("objectId",)
+            assert same_bits(a[name], b[name]) != is_colour, name  # data equal, colour changed
+    r = before[0]["R"].astype(np.float32)
+    expected = (r * 2).astype(np.float16)
+    assert same_bits(after[0]["R"], expected)  # colour: relit, then rounded once to half
+
+    for sa, sb in zip(specs(src), specs(dst), strict=True):
+        assert rio._channel_formats(sb) == rio._channel_formats(sa)
+        assert (sb.x, sb.y, sb.width, sb.height) == (sa.x, sa.y, sa.width, sa.height)
+        assert (sb.full_x, sb.full_y, sb.full_width, sb.full_height) == (
+            sa.full_x,
+            sa.full_y,
+            sa.full_width,
+            sa.full_height,
+        )
+        assert (sb.tile_width, sb.tile_height) == (sa.tile_width, sa.tile_height)
+        assert attributes(sb) == attributes(sa)
+    assert specs(dst)[0].getattribute("studio:shot") == "sq010_sh0420"
+    assert [s.getattribute("name") for s in specs(dst)] == ["beauty", "depth", "ids"]
+
+
+def test_tiled_multipart(tmp_path, rng):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    tiles = []
+    for name, size in (("beauty", 16), ("depth", 8)):
+        spec = rgb_spec(24, 16, "half", ("R", "G", "B") if name == "beauty" else ("Z",), name=name)
+        spec.tile_width, spec.tile_height, spec.tile_depth = size, size, 1
+        tiles.append((spec, rng.uniform(0, 1, (16, 24, spec.nchannels)).astype(np.float32)))
+    write_with_oiio(src, tiles)
+    rio.write_image(dst, rio.read_image(src))
+    assert [s.tile_width for s in specs(dst)] == [16, 8]
+    pairs = zip(native_channels(src), native_channels(dst), strict=True)
+    assert all(same_bits(a[n], b[n]) for a, b in pairs for n in a)
+
+
+def test_mixed_tiled_and_scanline_parts_are_refused(tmp_path, rng):
+    src = tmp_path / "in.exr"
+    multipart_file(src, rng)
+    image = rio.read_image(src)
+    image.parts[1].spec.tile_width = image.parts[1].spec.tile_height = 16
+    image.parts[1].spec.tile_depth = 1
+    with pytest.raises(rio.ImageError, match="mixing tiled and scanline"):
+        rio.write_image(tmp_path / "out.exr", image)
+    assert leftovers(tmp_path, src) == []
+
+
+def test_large_int_beside_float_channels_is_refused(tmp_path):
+    src = tmp_path / "ids.exr"
+    spec = rgb_spec(8, 4, "half", ("R", "G", "B", "id"))
+    spec.channelformats = (oiio.TypeDesc("half"),) * 3 + (oiio.TypeDesc("uint"),)
+    px = np.zeros((4, 8, 4), np.float32)
+    px[..., 3] = 0.75  # about 3.2e9 once written as uint
+    write_with_oiio(src, [(spec, px)])
+    with pytest.raises(rio.ImageError, match=r"ids\.exr.*'id'.*2\*\*24"):
+        rio.read_image(src)
+
+
+@pytest.mark.parametrize("tiled", [False, True], ids=["scanline", "tiled"])
+@pytest.mark.parametrize("fmt", ["half", "float"])
+@pytest.mark.parametrize("compression", ["none", "zip", "piz", "rle", "dwaa:45"])
+def test_exr_layouts_and_compressions(tmp_path, rng, tiled, fmt, compression):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    spec = rgb_spec(48, 40, fmt, ("R", "G", "B", "A", "Z"), compression=compression)
+    if tiled:
+        spec.tile_width, spec.tile_height, spec.tile_depth = 32, 16, 1
+    write_with_oiio(src, [(spec, rng.uniform(0, 4, (40, 48, 5)).astype(np.float32))])
+    rio.write_image(dst, rio.read_image(src))
+    (sa,), (sb,) = specs(src), specs(dst)
+    assert sb.getattribute("compression") == sa.getattribute("compression")
+    assert (sb.tile_width, sb.tile_height, sb.format) == (sa.tile_width, sa.tile_height, sa.format)
+    (a,), (b,) = native_channels(src), native_channels(dst)
+    # DWA only compresses R, G, B (and Y) lossily; other channels stay lossless even there.
+    assert same_bits(a["A"], b["A"]) and same_bits(a["Z"], b["Z"])
+    for c in "RGB":
+        if compression.startswith("dwa"):  # lossy: re-encoding decoded data is close, not equal
+            np.testing.assert_allclose(b[c].astype(np.float32), a[c].astype(np.float32), rtol=0.02, atol=0.02)
+        else:
+            assert same_bits(a[c], b[c])
+
+
+def test_mip_levels_are_kept(tmp_path, rng):
+    src, dst = tmp_path / "tex.exr", tmp_path / "out.exr"
+    spec = rgb_spec(16, 16, "half", ("R", "G", "B"), textureformat="Plain Texture")
+    spec.tile_width, spec.tile_height, spec.tile_depth = 16, 16, 1
+    out = oiio.ImageOutput.create(str(src))
+    assert out.open(str(src), spec, "Create")
+    for level, size in enumerate((16, 8, 4, 2, 1)):
+        if level:
+            spec.width = spec.height = spec.full_width = spec.full_height = size
+            assert out.open(str(src), spec, "AppendMIPLevel"), out.geterror()
+        assert out.write_image(rng.uniform(0, 1, (size, size, 3)).astype(np.float32))
+    assert out.close()
+    del out  # OIIO finishes a MIP-mapped EXR only when its writer is destroyed
+    image = rio.read_image(src)
+    assert [p.miplevel for p in image.parts] == [0, 1, 2, 3, 4]
+    rio.write_image(dst, image)
+    again = rio.read_image(dst)
+    assert all(same_bits(p.pixels, q.pixels) for p, q in zip(image.parts, again.parts, strict=True))
+
+
+# ---------------------------------------------------------------- channel groups and colour spaces
+
+
+@pytest.mark.parametrize(
+    ("names", "expected"),
+    [
+        (("R", "G", "B", "A"), [("", [0, 1, 2])]),
+        (("B", "G", "R"), [("", [2, 1, 0])]),
+        (("A", "N.x", "N.y", "N.z", "P.x", "Z"), []),
+        (("spec.R", "spec.G", "spec.B", "spec.A", "R", "G"), [("spec.", [0, 1, 2])]),
+        (("light1.key.R", "light1.key.G", "light1.key.B"), [("light1.key.", [0, 1, 2])]),
+        (("r", "g", "b"), [("", [0, 1, 2])]),
+        (("R", "g", "B"), []),
+        (("crypto00.R", "crypto00.G", "crypto00.B", "crypto00.A"), [("crypto00.", [0, 1, 2])]),
+    ],
+)
+def test_colour_channel_groups(names, expected):
+    assert rio.colour_channel_groups(rgb_spec(2, 2, "half", names)) == expected
+
+
+def test_integer_rgb_is_not_colour():
+    spec = rgb_spec(2, 2, "uint", ("R", "G", "B"))
+    assert rio.colour_channel_groups(spec) == []
+
+
+AP1 = (0.713, 0.293, 0.165, 0.830, 0.128, 0.044, 0.32168, 0.33767)
+
+
+@pytest.mark.parametrize(
+    ("attrs", "name", "why"),
+    [
+        ({"colorInteropID": "lin_ap1_scene", "oiio:ColorSpace": "sRGB"}, "lin_ap1_scene", "colorInteropID"),
+        ({"oiio:ColorSpace": "srgb_rec709_scene"}, "srgb_rec709_scene", "oiio:ColorSpace"),
+        ({"chromaticities": AP1}, "ACEScg", "chromaticities"),
+        ({"chromaticities": (0.64, 0.33, 0.3, 0.6, 0.15, 0.06, 0.3127, 0.329)}, "lin_rec709", "chromaticities"),
+        ({"chromaticities": (0.708, 0.292, 0.17, 0.797, 0.131, 0.046, 0.3127, 0.329)}, "lin_rec2020", "chrom"),
+        ({"chromaticities": (0.68, 0.32, 0.265, 0.69, 0.15, 0.06, 0.3127, 0.329)}, "lin_p3d65", "chrom"),
+        ({"chromaticities": (0.68, 0.32, 0.265, 0.69, 0.15, 0.06, 0.314, 0.351)}, None, "match no known"),
+        ({}, None, "no colorInteropID"),
+    ],
+)
+def test_detected_space(attrs, name, why):
+    spec = rgb_spec(1, 1, "half", ("R", "G", "B"))
+    for k, v in attrs.items():
+        if k == "chromaticities":
+            spec.attribute(k, oiio.TypeDesc("float[8]"), v)
+        else:
+            spec.attribute(k, v)
+    got, reason = rio.detected_space(spec)
+    assert got == name and why in reason and "\n" not in reason
+
+
+def test_chromaticity_tolerance():
+    spec = rgb_spec(1, 1, "half", ("R", "G", "B"))
+    off = np.array(AP1) + np.array([0.002, 0, 0, 0, 0, 0, 0, 0])
+    spec.attribute("chromaticities", oiio.TypeDesc("float[8]"), tuple(off))
+    assert rio.detected_space(spec)[0] is None
+
+
+# ---------------------------------------------------------------- metadata rewrite
+
+
+def carrots_like(path: Path, rng) -> None:
+    spec = rgb_spec(16, 8, "half", ("R", "G", "B", "A"), compression="zip", cameraModel="SLT-A99")
+    spec.attribute(
+        "chromaticities", oiio.TypeDesc("float[8]"), (0.7347, 0.2653, 0, 1, 0.0001, -0.077, 0.32168, 0.33767)
+    )
+    spec.attribute("colorInteropID", "lin_ap0_scene")
+    write_with_oiio(path, [(spec, rng.uniform(0, 1, (8, 16, 4)).astype(np.float32))])
+
+
+def test_metadata_rewritten_for_new_space(tmp_path, rng):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    carrots_like(src, rng)
+    rio.write_image(
+        dst,
+        relit(rio.read_image(src)),
+        color_interop_id="lin_ap1_scene",
+        attributes={"relight:method": "bilinear", "relight:source": "0.4,0.9,1.0"},
+    )
+    (spec,) = specs(dst)
+    assert spec.getattribute("chromaticities") is None  # stale: removed
+    assert spec.getattribute("colorInteropID") == "lin_ap1_scene"
+    assert spec.getattribute("relight:method") == "bilinear"
+    assert spec.getattribute("relight:source") == "0.4,0.9,1.0"
+    assert spec.getattribute("cameraModel") == "SLT-A99"  # other metadata kept
+    assert rio.detected_space(spec) == ("lin_ap1_scene", "colorInteropID attribute 'lin_ap1_scene'")
+    raw = oiio.ImageInput.open(str(dst))  # what the EXR header itself says, not OIIO's derived attribute
+    assert "chromaticities" not in [a.name for a in raw.spec().extra_attribs]
+    raw.close()
+
+
+def test_metadata_kept_without_new_space(tmp_path, rng):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    carrots_like(src, rng)
+    rio.write_image(dst, rio.read_image(src))
+    (spec,) = specs(dst)
+    assert spec.getattribute("colorInteropID") == "lin_ap0_scene"
+    assert spec.getattribute("chromaticities") is not None
+
+
+# ---------------------------------------------------------------- safety of files
+
+
+def leftovers(folder: Path, *keep: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p not in keep)
+
+
+def test_failure_mid_write_leaves_nothing(tmp_path, rng, monkeypatch):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    multipart_file(src, rng)
+    image = rio.read_image(src)
+    calls = []
+    real = oiio.ImageOutput.write_image
+
+    def fail_on_second_part(self, pixels):
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError("disk on fire")
+        return real(self, pixels)
+
+    monkeypatch.setattr(oiio.ImageOutput, "write_image", fail_on_second_part)
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        rio.write_image(dst, image)
+    assert len(calls) == 2  # it did fail mid-way, after a part was written
+    assert leftovers(tmp_path, src) == []
+
+
+def test_oiio_write_error_is_image_error(tmp_path, rng, monkeypatch):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    carrots_like(src, rng)
+    image = rio.read_image(src)
+    monkeypatch.setattr(oiio.ImageOutput, "write_image", lambda self, pixels: False)
+    with pytest.raises(rio.ImageError, match=r"out\.exr"):
+        rio.write_image(dst, image)
+    assert leftovers(tmp_path, src) == []
+
+
+def test_bad_pixels_shape_leaves_nothing(tmp_path, rng):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    carrots_like(src, rng)
+    image = rio.read_image(src)
+    image.parts[0].pixels = image.parts[0].pixels[:, :, :3]
+    with pytest.raises(rio.ImageError, match="do not match"):
+        rio.write_image(dst, image)
+    assert leftovers(tmp_path, src) == []
+
+
+def test_existing_output_is_refused(tmp_path, rng):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    carrots_like(src, rng)
+    dst.write_bytes(b"precious")
+    with pytest.raises(FileExistsError, match=r"out\.exr.*overwrite"):
+        rio.write_image(dst, rio.read_image(src))
+    assert dst.read_bytes() == b"precious"
+    assert leftovers(tmp_path, src, dst) == []
+
+
+def test_same_path_without_overwrite_is_refused(tmp_path, rng):
+    src = tmp_path / "in.exr"
+    carrots_like(src, rng)
+    before = digest(src)
+    with pytest.raises(FileExistsError):
+        rio.write_image(src, relit(rio.read_image(src)))
+    assert digest(src) == before and leftovers(tmp_path, src) == []
+
+
+def test_same_path_with_overwrite_keeps_input_until_replaced(tmp_path, rng, monkeypatch):
+    src = tmp_path / "in.exr"
+    carrots_like(src, rng)
+    src.chmod(0o640)
+    before = digest(src)
+    seen = []
+    real = oiio.ImageOutput.write_image
+
+    def check_input_then_write(self, pixels):
+        seen.append(digest(src))  # mid-write: the input must still be the old file
+        return real(self, pixels)
+
+    monkeypatch.setattr(oiio.ImageOutput, "write_image", check_input_then_write)
+    image = relit(rio.read_image(src))
+    rio.write_image(src, image, overwrite=True)
+    assert seen == [before]
+    assert digest(src) != before and leftovers(tmp_path, src) == []
+    assert same_bits(rio.read_image(src).parts[0].pixels, image.parts[0].pixels.astype(np.float16).astype(np.float32))
+    assert src.stat().st_mode & 0o777 == 0o640
+
+
+def test_same_path_failure_keeps_input(tmp_path, rng, monkeypatch):
+    src = tmp_path / "in.exr"
+    carrots_like(src, rng)
+    before = digest(src)
+    image = relit(rio.read_image(src))
+    monkeypatch.setattr(oiio.ImageOutput, "close", lambda self: False)
+    with pytest.raises(rio.ImageError, match="cannot finish"):
+        rio.write_image(src, image, overwrite=True)
+    assert digest(src) == before and leftovers(tmp_path, src) == []
+
+
+def test_unknown_output_type(tmp_path, rng):
+    src = tmp_path / "in.exr"
+    carrots_like(src, rng)
+    with pytest.raises(rio.ImageError, match=r"out\.nosuchformat"):
+        rio.write_image(tmp_path / "out.nosuchformat", rio.read_image(src))
+    assert leftovers(tmp_path, src) == []
+
+
+def test_multipart_into_single_image_format_is_refused(tmp_path, rng):
+    src = tmp_path / "in.exr"
+    multipart_file(src, rng)
+    with pytest.raises(rio.ImageError, match=r"out\.png.*several parts"):
+        rio.write_image(tmp_path / "out.png", rio.read_image(src))
+    assert leftovers(tmp_path, src) == []
+
+
+# ---------------------------------------------------------------- bad inputs
+
+
+def one_line_error_naming(path: Path, match: str) -> None:
+    with pytest.raises(rio.ImageError, match=match) as info:
+        rio.read_image(path)
+    message = str(info.value)
+    assert str(path) in message and "\n" not in message
+
+
+def test_missing_file(tmp_path):
+    one_line_error_naming(tmp_path / "nope.exr", "no such file")
+
+
+def test_not_an_image(tmp_path):
+    path = tmp_path / "notes.exr"
+    path.write_text("these are not pixels\n")
+    one_line_error_naming(path, "not an image")
+
+
+def test_folder_is_not_an_image(tmp_path):
+    one_line_error_naming(tmp_path, "no such file")
+
+
+@needs_samples
+def test_truncated_exr(tmp_path):
+    path = tmp_path / "cut.exr"
+    data = (SAMPLES / "ScanLines_Desk.exr").read_bytes()
+    path.write_bytes(data[: len(data) // 3])
+    one_line_error_naming(path, "cannot read pixels")
+
+
+def test_one_channel_image(tmp_path):
+    path = tmp_path / "depth.exr"
+    write_with_oiio(path, [(rgb_spec(4, 4, "float", ("Z",)), np.ones((4, 4, 1), np.float32))])
+    one_line_error_naming(path, "no colour channels")
+    assert rio.read_image(path, require_colour=False).parts[0].channel_names == ("Z",)
+
+
+def test_deep_image(tmp_path):
+    path = tmp_path / "deep.exr"
+    spec = rgb_spec(2, 2, "float", ("R", "G", "B", "A"))
+    spec.deep = True
+    deep = oiio.DeepData()
+    deep.init(spec)
+    for pixel in range(4):
+        deep.set_samples(pixel, 1)
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec) and out.write_deep_image(deep) and out.close()
+    one_line_error_naming(path, "deep images are not supported")
+
+
+# ---------------------------------------------------------------- other formats
+
+
+@pytest.mark.parametrize(
+    ("ext", "fmt", "names", "exact"),
+    [
+        ("hdr", "float", ("R", "G", "B"), True),
+        ("tif", "float", ("R", "G", "B", "A"), True),
+        ("tif", "uint16", ("R", "G", "B"), True),
+        ("png", "uint8", ("R", "G", "B", "A"), True),
+        ("png", "uint16", ("R", "G", "B"), True),
+        ("jpg", "uint8", ("R", "G", "B"), False),
+    ],
+)
+def test_other_formats_round_trip(tmp_path, rng, ext, fmt, names, exact):
+    src, dst = tmp_path / f"in.{ext}", tmp_path / f"out.{ext}"
+    top = 8.0 if fmt == "float" else 1.0
+    smooth = np.linspace(0, top, 24 * 32 * len(names), dtype=np.float32).reshape(24, 32, len(names))
+    write_with_oiio(src, [(rgb_spec(32, 24, fmt, names), smooth)])
+    image = rio.read_image(src)
+    part = image.parts[0]
+    assert part.pixels.dtype == np.float32 and part.formats[0] == fmt
+    rio.write_image(dst, image)
+    again = rio.read_image(dst).parts[0]
+    assert again.formats == part.formats and again.channel_names == part.channel_names
+    if exact:
+        assert same_bits(again.pixels, part.pixels)
+    else:  # JPEG re-encodes: close, not equal
+        np.testing.assert_allclose(again.pixels, part.pixels, atol=4 / 255)
+    (sa,), (sb,) = specs(src), specs(dst)
+    assert sb.format == sa.format
+
+
+def test_png_gets_new_colour_space(tmp_path, rng):
+    src, dst = tmp_path / "in.png", tmp_path / "out.png"
+    write_with_oiio(src, [(rgb_spec(8, 8, "uint8", ("R", "G", "B")), rng.uniform(0, 1, (8, 8, 3)).astype(np.float32))])
+    rio.write_image(dst, rio.read_image(src), color_interop_id="srgb_rec709_scene")
+    assert rio.detected_space(specs(dst)[0])[0] == "srgb_rec709_scene"
