@@ -245,6 +245,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("methods", help="list the relight methods and what each needs").set_defaults(run=cmd_methods)
     sub.add_parser("illuminants", help="list the illuminant names").set_defaults(run=cmd_illuminants)
+
+    from .render.commands import add_parsers  # argparse only: the renderer loads when a command runs
+
+    add_parsers(sub)
     return parser
 
 
