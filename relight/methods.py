@@ -8,6 +8,7 @@ per-pixel function when the lights are image maps. Names match regardless of cas
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -109,8 +110,6 @@ def _bilinear(source, target, ctx: Context) -> Plan:
     score = float(operators.conditioning(source.rgb, k))
     if score < ctx.threshold:
         notes.append(f"old illuminant {fmt(source.rgb)} is ill-conditioned for ⊘ ({score:.2g}); regularised")
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", operators.IllConditionedWarning)
         div = operators.division_matrix(source.rgb, k, threshold=ctx.threshold)
