@@ -347,6 +347,14 @@ def run(repeats: int) -> dict:
         "fused ⊘ then ⊗, new output",
     )
     record(
+        "relight.divide_multiply(img, old, new, K, out=)",
+        "per-pixel",
+        lambda: relight.divide_multiply(img, old, new, K, out=out),
+        nothing,
+        "",
+        "fused ⊘ then ⊗, into an existing output",
+    )
+    record(
         "relight.multiply(relight.divide(img, old, K), new, K)",
         "per-pixel",
         lambda: relight.multiply(relight.divide(img, old, K), new, K),
@@ -363,7 +371,8 @@ def run(repeats: int) -> dict:
         r["x_apply_matrix"] = r["best_ms"] / numba_ms
 
     const_e2e = by_name["relight.multiply(img, light, K)"]
-    relight_row = by_name["relight.divide_multiply(img, old, new, K)"]
+    relight_row = by_name["relight.divide_multiply(img, old, new, K, out=)"]
+    relight_e2e = by_name["relight.divide_multiply(img, old, new, K)"]
     library = [r for r in rows if r["engine"].startswith("relight.")]
     worst = max(library, key=lambda r: max(r["peak_traced_x_image"], r["peak_rss_x_image"] or 0.0))
     worst_x = max(worst["peak_traced_x_image"], worst["peak_rss_x_image"] or 0.0)
@@ -379,13 +388,13 @@ def run(repeats: int) -> dict:
             "pass": copy_ms / const_e2e["best_ms"] >= TARGET_COPY_FRACTION,
         },
         {
-            "target": f"per-pixel divide_multiply <= {TARGET_RELIGHT_RATIO:g}x constant apply_matrix",
+            "target": f"per-pixel divide_multiply, out= <= {TARGET_RELIGHT_RATIO:g}x constant apply_matrix, out=",
             "value": f"{relight_row['best_ms'] / numba_ms:.2f}x",
             "pass": relight_row["best_ms"] / numba_ms <= TARGET_RELIGHT_RATIO,
         },
         {
             "target": "like for like: divide_multiply vs constant multiply end to end (both allocate their output)",
-            "value": f"{relight_row['best_ms'] / const_e2e['best_ms']:.2f}x",
+            "value": f"{relight_e2e['best_ms'] / const_e2e['best_ms']:.2f}x",
             "pass": None,  # informative, not one of the targets
         },
         {

@@ -111,16 +111,32 @@ def apply_matrix(pixels, m, out=None) -> np.ndarray:
     pixels = _colours(pixels, "pixels")
     dtype = _result_dtype(pixels)
     src = np.ascontiguousarray(pixels, dtype=dtype)
+    out = _output(out, src.shape, dtype)
+    m = np.asarray(m, dtype=dtype)
+    if np.may_share_memory(src, out):
+        if out is not src:
+            out[...] = src  # partial overlap: make the in-place case exact
+        kernels.apply_matrix_in_place(out.reshape(-1, 3), m)
+    else:
+        kernels.apply_matrix(src.reshape(-1, 3), m, out.reshape(-1, 3))
+    return out
+
+
+def _output(out, shape, dtype) -> np.ndarray:
+    """``out`` checked against the result's shape and dtype, or a new array."""
     if out is None:
-        out = np.empty(src.shape, dtype)
-    elif out.shape != src.shape or out.dtype != dtype or not out.flags.c_contiguous:
-        raise ValueError(f"out must be a C-contiguous {dtype} array of shape {src.shape}")
-    kernels.apply_matrix(src.reshape(-1, 3), np.asarray(m, dtype=dtype), out.reshape(-1, 3))
+        return np.empty(shape, dtype)
+    if out.shape != tuple(shape) or out.dtype != dtype or not out.flags.c_contiguous:
+        raise ValueError(f"out must be a C-contiguous {dtype} array of shape {tuple(shape)}")
     return out
 
 
 def _pixel_rows(x: np.ndarray, shape, dtype) -> np.ndarray:
-    return np.ascontiguousarray(np.broadcast_to(x, shape), dtype=dtype).reshape(-1, 3)
+    """(N, 3) C-contiguous rows; broadcast only when needed, since numba's code for the read-only
+    views that broadcast_to returns was measured 30% slower."""
+    if x.shape != tuple(shape):
+        x = np.broadcast_to(x, shape)
+    return np.ascontiguousarray(x, dtype=dtype).reshape(-1, 3)
 
 
 def multiply(a, b, K, *, out=None) -> np.ndarray:
@@ -133,7 +149,7 @@ def multiply(a, b, K, *, out=None) -> np.ndarray:
             return apply_matrix(other, multiplication_matrix(const, K), out=out)
     shape = np.broadcast_shapes(a.shape, b.shape)
     dtype = _result_dtype(a, b)
-    result = np.empty(shape, dtype) if out is None else out
+    result = _output(out, shape, dtype)
     kernels.multiply_pixels(
         _pixel_rows(a, shape, dtype), _pixel_rows(b, shape, dtype), as_tensor(K).astype(dtype), result.reshape(-1, 3)
     )
@@ -162,10 +178,11 @@ def divide(c, a, K, *, threshold: float = DEFAULT_THRESHOLD, return_mask: bool =
 
     dtype = _result_dtype(c, a)
     rows_c, rows_a = _pixel_rows(c, shape, dtype), _pixel_rows(a, shape, dtype)
-    result = np.empty(shape, dtype) if out is None else out
-    bad = np.empty(rows_c.shape[0], np.uint8)
-    kernels.divide_pixels(rows_c, rows_a, as_tensor(K).astype(dtype), threshold, result.reshape(-1, 3), bad)
-    mask = _regularise(bad, rows_c, rows_a, K, threshold, result.reshape(-1, 3))
+    result = _output(out, shape, dtype)
+    bad = np.zeros(rows_c.shape[0], np.uint8)
+    consts = kernels.constants(dtype, threshold)
+    flagged = kernels.divide_pixels(rows_c, rows_a, as_tensor(K).astype(dtype), consts, result.reshape(-1, 3), bad)
+    mask = _regularise(bad, rows_c, rows_a, K, threshold, result.reshape(-1, 3)) if flagged else bad.view(bool)
     return (result, mask.reshape(shape[:-1])) if return_mask else result
 
 
@@ -184,7 +201,7 @@ def _regularise(bad, rows_c, rows_a, K, threshold, rows_out) -> np.ndarray:
     return mask
 
 
-def divide_multiply(c, a, b, K, *, threshold: float = DEFAULT_THRESHOLD, return_mask: bool = False):
+def divide_multiply(c, a, b, K, *, threshold: float = DEFAULT_THRESHOLD, return_mask: bool = False, out=None):
     """(c ⊘ a) ⊗ b in one pass, for per-pixel lights a (old) and b (new): a relight (section 7.2)."""
     from . import kernels
 
@@ -194,13 +211,15 @@ def divide_multiply(c, a, b, K, *, threshold: float = DEFAULT_THRESHOLD, return_
     rows_c, rows_a = _pixel_rows(c, shape, dtype), _pixel_rows(a, shape, dtype)
     rows_b = _pixel_rows(b, shape, dtype)
     k = as_tensor(K)
-    result = np.empty(shape, dtype)
+    result = _output(out, shape, dtype)
     rows_out = result.reshape(-1, 3)
-    bad = np.empty(rows_c.shape[0], np.uint8)
-    kernels.divide_multiply_pixels(rows_c, rows_a, rows_b, k.astype(dtype), threshold, rows_out, bad)
-    flagged = np.flatnonzero(bad)
-    mask = np.zeros(bad.shape, bool)
-    if flagged.size:  # redo those pixels: regularised quotient, then the product
+    bad = np.zeros(rows_c.shape[0], np.uint8)
+    consts = kernels.constants(dtype, threshold)
+    mask = bad.view(bool)  # all False unless the kernel flags a pixel
+    if kernels.divide_multiply_pixels(rows_c, rows_a, rows_b, k.astype(dtype), consts, rows_out, bad):
+        # redo the flagged pixels: regularised quotient, then the product
+        flagged = np.flatnonzero(bad)
+        mask = np.zeros(bad.shape, bool)
         quotient = np.empty((flagged.size, 3), np.float64)
         mask[flagged] = _regularise(bad[flagged], rows_c[flagged], rows_a[flagged], k, threshold, quotient)
         rows_out[flagged] = np.einsum("ncd,nd->nc", operator_matrix(rows_b[flagged], k), quotient)
