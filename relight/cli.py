@@ -131,7 +131,7 @@ def cmd_apply(args) -> int:
             plans[shape] = _plan(args, space, shape)
         for _, idx in groups:
             rgb = np.ascontiguousarray(part.pixels[..., idx])
-            part.pixels[..., idx] = plans[shape].apply(rgb, out=rgb if plans[shape].matrix is not None else None)
+            part.pixels[..., idx] = plans[shape].apply(rgb, out=rgb)
     plan = next(iter(plans.values()))
     if args.verbose:
         print(f"input space: {space} ({reason})", file=sys.stderr)

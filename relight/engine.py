@@ -66,20 +66,21 @@ class RelightPlan:
             return apply_matrix(pixels, m, out=out)
         pixels = np.asarray(pixels)
         dtype = pixels.dtype if pixels.dtype in (np.float32, np.float64) else np.float32
-        work = _ocio_apply(self, pixels.astype(dtype, copy=True), inverse=False)
+        work = _convert(self, pixels.astype(dtype, copy=True), inverse=False)
         if self.plan.matrix is not None:
             work = apply_matrix(work, self.plan.matrix, out=work)
         else:
             work = self.plan.per_pixel(work)
-        work = _ocio_apply(self, work, inverse=True)
+        work = _convert(self, work, inverse=True)
         if out is not None:
             out[...] = work
             return out
         return work
 
 
-def _ocio_apply(rp: RelightPlan, pixels: np.ndarray, inverse: bool) -> np.ndarray:
-    """Linearise (or re-encode) pixels of an encoded input space through the OCIO config."""
+def _convert(rp: RelightPlan, pixels: np.ndarray, inverse: bool) -> np.ndarray:
+    """Pixels from their input space into the working space (or back): a matrix, or OCIO's processor
+    for an encoded input space."""
     if not rp.encoded_input:
         if rp.to_working is not None:
             return apply_matrix(pixels, rp.from_working if inverse else rp.to_working)
@@ -126,8 +127,8 @@ def plan_relight(
     k = coefficients
     if isinstance(k, str):
         k = load_coefficients(k, cmfs=cmfs, config=cfg)
-    if (alpha is not None or blend is not None) and method_obj.name != "bilinear":
-        raise ValueError("--alpha and --blend control the bilinear method only")
+    if (coefficients is not None or alpha is not None or blend is not None) and method_obj.name != "bilinear":
+        raise ValueError("coefficients, alpha and blend control the bilinear method only")
     if alpha is not None or blend is not None:
         k = k if isinstance(k, Coefficients) else registry.coefficients_for(registry.Context(ws, cmfs=cmfs))
         k = k.with_transfer(alpha) if alpha is not None else k.blend(blend)

@@ -32,7 +32,6 @@ import numpy as np
 import OpenImageIO as oiio
 
 __all__ = [
-    "INTEROP_IDS",
     "Image",
     "ImageError",
     "Part",
@@ -46,16 +45,6 @@ __all__ = [
 _COLOUR_ATTRIBUTES = ("colorInteropID", "chromaticities", "oiio:ColorSpace")
 _INT32_TYPES = ("uint", "int")  # OIIO's names for UINT32 and INT32
 _EXACT_INT_LIMIT = 2**24  # largest integer a float32 round trip keeps exact
-
-#: Colour interop IDs (ASWF Color Interop Forum) of the usual scene-linear spaces,
-#: with the OCIO studio config's name for each; the config also knows the IDs as aliases.
-INTEROP_IDS = {
-    "lin_rec709_scene": "lin_rec709",
-    "lin_ap0_scene": "ACES2065-1",
-    "lin_ap1_scene": "ACEScg",
-    "lin_rec2020_scene": "lin_rec2020",
-    "lin_p3d65_scene": "lin_p3d65",
-}
 
 # CIE xy of the red, green, blue primaries and the white point, as in EXR `chromaticities`.
 _D65 = (0.3127, 0.3290)
@@ -184,7 +173,7 @@ def detected_space(spec: oiio.ImageSpec, file_format: str | None = None) -> tupl
     ``chromaticities`` (matched to Rec.709, AP0, AP1, Rec.2020 or P3-D65 within
     1e-3). Names from the first two are returned as written: OCIO's studio config
     knows the interop IDs as aliases. Chromaticities map to the studio config's
-    names (see :data:`INTEROP_IDS`).
+    names.
 
     Parameters
     ----------

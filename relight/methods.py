@@ -106,15 +106,12 @@ def _bilinear(source, target, ctx: Context) -> Plan:
             return operators.divide_multiply(c, old, new, k, threshold=ctx.threshold)
 
         return Plan(f"bilinear per pixel: (c ⊘ old) ⊗ new with {k.name}", per_pixel=per_pixel)
-    notes = []
-    score = float(operators.conditioning(source.rgb, k))
-    if score < ctx.threshold:
-        notes.append(f"old illuminant {fmt(source.rgb)} is ill-conditioned for ⊘ ({score:.2g}); regularised")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", operators.IllConditionedWarning)
+    with warnings.catch_warnings(record=True) as caught:  # an ill-conditioned old light: kept as a note
+        warnings.simplefilter("always", operators.IllConditionedWarning)
         div = operators.division_matrix(source.rgb, k, threshold=ctx.threshold)
     m = operators.multiplication_matrix(target.rgb, k) @ div
-    return Plan(f"bilinear: (c ⊘ {fmt(source.rgb)}) ⊗ {fmt(target.rgb)} with {k.name}", matrix=m, warnings=tuple(notes))
+    notes = tuple(str(w.message) for w in caught)
+    return Plan(f"bilinear: (c ⊘ {fmt(source.rgb)}) ⊗ {fmt(target.rgb)} with {k.name}", matrix=m, warnings=notes)
 
 
 # --- chromatic adaptation transforms (colour-science) ---------------------------------------------
