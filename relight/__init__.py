@@ -4,6 +4,12 @@ The public API is flat; the README shows it. ``import relight`` loads numpy only
 colour-science are imported where a computation needs them.
 """
 
+import os
+
+# colour-science warns at import about optional packages relight does not use (matplotlib for its
+# plots); a user who wants the warnings back sets the variable to False.
+os.environ.setdefault("COLOUR_SCIENCE__FILTER_USAGE_WARNINGS", "True")
+
 from .coefficients import Coefficients, coefficients
 from .engine import plan_relight, relight
 from .illuminants import names as illuminants
