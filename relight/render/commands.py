@@ -25,9 +25,12 @@ def _coefficients(args):
         raise _usage(str(exc)) from None
 
 
-def _check_output(path: str, ext: str):
+def _check_output(path: str, ext: str, overwrite: bool):
+    """Refuse a bad output before the (long) render, not after it."""
     import os
 
+    if os.path.exists(path) and not overwrite:
+        raise _usage(f"{path}: already exists; pass --overwrite to replace it")
     if not path.lower().endswith(ext):
         raise _usage(f"output must be a {ext} file, got {path!r}")
     folder = os.path.dirname(os.path.abspath(path))
@@ -44,9 +47,9 @@ def cmd_render(args) -> int:
     from . import direct, sheet, spectra
     from .scene import scene
 
-    _check_output(args.output, ".exr")
+    _check_output(args.output, ".exr", args.overwrite)
     if args.sheet:
-        _check_output(args.sheet, ".png")
+        _check_output(args.sheet, ".png", args.overwrite)
     K = _coefficients(args)
     sc = scene(args.scene)
     sheet.progress(f"rendering {args.scene} under {args.light} light at {args.width}x{args.height}")
@@ -65,9 +68,16 @@ def cmd_render(args) -> int:
         args.output,
         images[args.method],
         {"scene": args.scene, "light": args.light, "method": args.method, "coefficients": K.name},
+        overwrite=args.overwrite,
     )
     if args.sheet:
-        sheet.write_sheet(args.sheet, images, maps, 1.0 / sheet.reference_white(images["spectral"], mask, cm))
+        sheet.write_sheet(
+            args.sheet,
+            images,
+            maps,
+            1.0 / sheet.reference_white(images["spectral"], mask, cm),
+            overwrite=args.overwrite,
+        )
     _print_stats(stats)
     sheet.progress(f"wrote {args.output}")
     return 0
@@ -77,9 +87,9 @@ def cmd_radiosity(args) -> int:
     from ..radiosity import study
     from . import sheet
 
-    _check_output(args.output, ".exr")
+    _check_output(args.output, ".exr", args.overwrite)
     if args.sheet:
-        _check_output(args.sheet, ".png")
+        _check_output(args.sheet, ".png", args.overwrite)
     K = _coefficients(args)
     setup = study.Setup(
         args.scene,
@@ -100,12 +110,21 @@ def cmd_radiosity(args) -> int:
     solutions["spectral"] = ref
     images = {m: patch_image(setup, B, (args.width, args.height)) for m, B in solutions.items()}
     sheet.write_exr(
-        args.output, images[args.method], {"scene": args.scene, "method": args.method, "coefficients": K.name}
+        args.output,
+        images[args.method],
+        {"scene": args.scene, "method": args.method, "coefficients": K.name},
+        overwrite=args.overwrite,
     )
     if args.sheet:
         mask = images["spectral"].sum(axis=-1) > 0
         maps, _ = sheet.compare(images, "spectral", mask, setup.cm)
-        sheet.write_sheet(args.sheet, images, maps, 1.0 / sheet.reference_white(images["spectral"], mask, setup.cm))
+        sheet.write_sheet(
+            args.sheet,
+            images,
+            maps,
+            1.0 / sheet.reference_white(images["spectral"], mask, setup.cm),
+            overwrite=args.overwrite,
+        )
     _print_stats(stats)
     sheet.progress(f"wrote {args.output}")
     return 0
@@ -148,6 +167,7 @@ def _triple(text):
 def _common(p, default_scene):
     p.add_argument("scene", nargs="?", default=default_scene, choices=("cornell", "lounge"))
     p.add_argument("-o", "--output", required=True, help="EXR to write (the chosen method's image)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--method", default="bilinear", choices=("classical", "bilinear", "spectral"))
     p.add_argument("--space", default="lin_rec709", help="working space or preset of the coefficients")
     p.add_argument("--alpha", type=_triple, help="transfer to r,g,b (section 6), e.g. 0,0,1 for fig. 6")

@@ -7,14 +7,13 @@ non-emitting pixels, so the numbers do not depend on the light's absolute radian
 
 from __future__ import annotations
 
-import os
 import sys
 
 import numpy as np
 
 
-def write_exr(path: str, rgb: np.ndarray, attributes: dict | None = None) -> None:
-    """Write a float32 RGB EXR (ZIP), via a temporary file so that no partial output is left behind."""
+def write_exr(path: str, rgb: np.ndarray, attributes: dict | None = None, overwrite: bool = False) -> None:
+    """Write a float32 RGB EXR (ZIP)."""
     import OpenImageIO as oiio
 
     rgb = np.ascontiguousarray(rgb, dtype="f4")
@@ -22,23 +21,14 @@ def write_exr(path: str, rgb: np.ndarray, attributes: dict | None = None) -> Non
     spec.attribute("compression", "zip")
     for key, val in (attributes or {}).items():
         spec.attribute(f"relight:{key}", str(val))
-    _write(path, rgb, spec)
+    _write(path, rgb, spec, overwrite)
 
 
-def _write(path, pixels, spec):
-    import OpenImageIO as oiio
+def _write(path, pixels, spec, overwrite: bool = False):
+    """Through relight.io, so scene images get the guarantees of `relight apply` (atomic, no partial file)."""
+    from ..io import Image, Part, write_image
 
-    ext = os.path.splitext(path)[1]
-    tmp = f"{path}.partial{ext}"
-    out = oiio.ImageOutput.create(tmp)
-    if out is None:
-        raise OSError(f"cannot write {path}: {oiio.geterror()}")
-    try:
-        if not (out.open(tmp, spec) and out.write_image(pixels)):
-            raise OSError(f"cannot write {path}: {out.geterror()}")
-    finally:
-        out.close()
-    os.replace(tmp, path)
+    write_image(path, Image(path, "", [Part(spec, pixels)]), overwrite=overwrite)
 
 
 def reference_white(ref: np.ndarray, mask: np.ndarray, cm) -> float:
@@ -77,7 +67,9 @@ def _heat(de: np.ndarray, top: float) -> np.ndarray:
     return np.clip(np.concatenate([3 * t, 3 * t - 1, 3 * t - 2], axis=-1), 0, 1)
 
 
-def write_sheet(path: str, images: dict, maps: dict, exposure: float, de_top: float = 10.0) -> None:
+def write_sheet(
+    path: str, images: dict, maps: dict, exposure: float, de_top: float = 10.0, overwrite: bool = False
+) -> None:
     """classical | bilinear | spectral | ΔE00 maps, side by side, as an 8-bit sRGB PNG."""
     import OpenImageIO as oiio
 
@@ -86,7 +78,7 @@ def write_sheet(path: str, images: dict, maps: dict, exposure: float, de_top: fl
     sheet = np.concatenate([x for t in tiles for x in (t, gap)][:-1], axis=1).astype("f4")
     spec = oiio.ImageSpec(sheet.shape[1], sheet.shape[0], 3, "uint8")
     spec.attribute("relight:columns", " | ".join([*images, *(f"dE00 {k} (0..{de_top:g})" for k in maps)]))
-    _write(path, np.ascontiguousarray(sheet), spec)
+    _write(path, np.ascontiguousarray(sheet), spec, overwrite)
 
 
 def progress(message: str) -> None:
