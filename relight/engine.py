@@ -108,10 +108,12 @@ def plan_relight(
     cmfs="CIE 1931 2 Degree Standard Observer",
     threshold=DEFAULT_THRESHOLD,
     shape=None,
+    method_options=None,
 ) -> RelightPlan:
     """Resolve everything a relight needs, once: the space, the lights, the method's matrix or kernel.
 
-    ``shape`` (height, width) resamples image-map illuminants to the image.
+    ``shape`` (height, width) resamples image-map illuminants to the image; ``method_options`` is a
+    dict passed to the method (see docs/methods.md).
     """
     from .coefficients import Coefficients
     from .coefficients import coefficients as load_coefficients
@@ -132,7 +134,7 @@ def plan_relight(
     if alpha is not None or blend is not None:
         k = k if isinstance(k, Coefficients) else registry.coefficients_for(registry.Context(ws, cmfs=cmfs))
         k = k.with_transfer(alpha) if alpha is not None else k.blend(blend)
-    ctx = registry.Context(ws, coefficients=k, threshold=threshold, cmfs=cmfs)
+    ctx = registry.Context(ws, coefficients=k, threshold=threshold, cmfs=cmfs, options=dict(method_options or {}))
     plan = method_obj.plan(src, dst, ctx)
 
     rp = dict(method=method_obj.name, space=ws, source=src, target=dst, plan=plan, config=cfg)
@@ -164,7 +166,7 @@ def relight(pixels, source, target, *, space="lin_rec709", method="bilinear", ou
     ``pixels`` are in the working space ``space`` unless ``input_space=`` names another colour space
     of the config. Illuminants take every form of :func:`relight.illuminants.resolve`. Other options:
     ``method`` (see :func:`relight.methods`), ``coefficients`` (a preset name or ``Coefficients``),
-    ``alpha``/``blend`` (bilinear control), ``config``, ``cmfs``, ``threshold``.
+    ``alpha``/``blend`` (bilinear control), ``config``, ``cmfs``, ``threshold``, ``method_options``.
     """
     pixels = np.asarray(pixels)
     shape = pixels.shape[:2] if pixels.ndim == 3 else None

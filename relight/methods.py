@@ -164,3 +164,6 @@ def get(name: str) -> Method:
 def methods() -> list[Method]:
     """Every registered method, in registration order."""
     return list(METHODS.values())
+
+
+from . import spectral  # noqa: E402,F401  (registers the spectral methods)

@@ -50,7 +50,8 @@ def test_chromatic_adaptation_matches_colour_science(image, method):
 
 def test_same_light_is_the_identity_for_every_method(image):
     for m in relight.methods():
-        out = relight.relight(image, SKY, SKY, method=m.name)
+        light = "FL11" if m.needs == "SPDs" else SKY  # spectral methods need a light with an SPD
+        out = relight.relight(image, light, light, method=m.name)
         np.testing.assert_allclose(out, image, rtol=1e-5, atol=1e-5, err_msg=m.name)
 
 

@@ -1,0 +1,39 @@
+"""The compiled per-pixel loop of the Smits 1999 relight (see :mod:`relight.spectral`).
+
+One pass over interleaved (N, 3) rows: the pixel's reflectance estimate in linear Rec.709, Smits' three
+non-zero basis weights (smallest channel -> white, middle - smallest -> the secondary opposite the
+smallest channel, largest - middle -> the primary of the largest), and the relit colour
+``gain * c + D @ w``. It equals :func:`relight.spectral.smits_weights` followed by the matrix product,
+without the (N, 7) weights in memory. ``fastmath`` keeps IEEE NaN/Inf (as :mod:`relight.kernels`).
+"""
+
+from __future__ import annotations
+
+import numba
+
+from .kernels import FAST
+
+
+@numba.njit(parallel=True, fastmath=FAST, cache=True)
+def smits_relight(src, p, gain, d, out):  # pragma: no cover - compiled
+    """out[i] = gain * src[i] + d @ w(p @ src[i]); d is (3, 7) in the order white, c, m, y, r, g, b."""
+    for i in numba.prange(src.shape[0]):
+        c0, c1, c2 = src[i, 0], src[i, 1], src[i, 2]
+        x0 = p[0, 0] * c0 + p[0, 1] * c1 + p[0, 2] * c2
+        x1 = p[1, 0] * c0 + p[1, 1] * c1 + p[1, 2] * c2
+        x2 = p[2, 0] * c0 + p[2, 1] * c1 + p[2, 2] * c2
+        lo, imin = x0, 0
+        if x1 < lo:
+            lo, imin = x1, 1
+        if x2 < lo:
+            lo, imin = x2, 2
+        hi, imax = x0, 0
+        if x1 > hi:
+            hi, imax = x1, 1
+        if x2 > hi:
+            hi, imax = x2, 2
+        mid = x0 + x1 + x2 - lo - hi
+        ws, wp = mid - lo, hi - mid
+        for ch in range(3):
+            v = src[i, ch] * gain[ch] + lo * d[ch, 0] + ws * d[ch, 1 + imin] + wp * d[ch, 4 + imax]
+            out[i, ch] = v
