@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import traceback
 
 
 class UsageError(Exception):
@@ -76,87 +78,81 @@ def comparison_table(a, b) -> str:
 
 # --- relight apply / info / methods / illuminants ---------------------------------------------------
 
-DEFAULT_FILE_SPACES = {"png": "srgb_tx", "jpeg": "srgb_tx", "bmp": "srgb_tx", "targa": "srgb_tx"}
-DEFAULT_LINEAR_SPACE = "lin_rec709"  # OpenEXR's default chromaticities; also for HDR and float TIFF
-
 
 def input_space_of(image, args) -> tuple[str, str]:
     """The pixels' colour space: --input-space, else the file's metadata, else a documented default."""
-    from .io import detected_space
+    from .batch import input_space
 
-    if args.input_space:
-        return args.input_space, "--input-space"
-    name, reason = detected_space(image.parts[0].spec, image.format_name)
-    if name:
-        return name, reason
-    default = DEFAULT_FILE_SPACES.get(image.format_name, DEFAULT_LINEAR_SPACE)
-    return default, f"{reason}; default for {image.format_name} files"
-
-
-def _plan(args, input_space, shape):
-    from .engine import plan_relight
-
-    try:
-        return plan_relight(
-            args.source,
-            args.target,
-            space=args.space,
-            method=args.method,
-            input_space=input_space,
-            coefficients=args.coefficients,
-            alpha=args.alpha,
-            blend=args.blend,
-            config=args.config,
-            shape=shape,
-        )
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    return input_space(image.parts[0].spec, image.format_name, getattr(args, "input_space", None))
 
 
 def cmd_apply(args) -> int:
-    import numpy as np
+    """Relight one file, several files into a folder, or a frame sequence; see relight/batch.py."""
+    from . import batch, frames
+    from .io import ImageError
+    from .progress import Progress
 
-    from .io import ImageError, colour_channel_groups, read_image, write_image
-
+    if args.jobs < 0:
+        raise UsageError(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
+    if args.overwrite and args.skip_existing:
+        raise UsageError("--overwrite and --skip-existing exclude each other")
+    settings = batch.Settings(
+        source=args.source,
+        target=args.target,
+        space=args.space,
+        method=args.method,
+        input_space=args.input_space,
+        coefficients=args.coefficients,
+        alpha=args.alpha,
+        blend=args.blend,
+        config=args.config,
+    )
     try:
-        image = read_image(args.input)
-    except ImageError as exc:
-        raise Failure(str(exc)) from None
-    space, reason = input_space_of(image, args)
-    plans = {}
-    for part in image.parts:
-        groups = colour_channel_groups(part.spec)
-        shape = part.pixels.shape[:2]
-        if groups and shape not in plans:
-            plans[shape] = _plan(args, space, shape)
-        for _, idx in groups:
-            rgb = np.ascontiguousarray(part.pixels[..., idx])
-            part.pixels[..., idx] = plans[shape].apply(rgb, out=rgb)
-    plan = next(iter(plans.values()))
-    if args.verbose:
-        print(f"input space: {space} ({reason})", file=sys.stderr)
-        print(plan.describe(), file=sys.stderr)
-    for note in plan.plan.warnings:
-        print(f"relight: warning: {note}", file=sys.stderr)
-    from .spaces import load_config
-
-    cs = load_config(args.config).getColorSpace(space)
-    interop = cs.getInteropID() if cs is not None and hasattr(cs, "getInteropID") else None
-    attributes = {
-        "relight:method": plan.method,
-        "relight:from": f"{plan.source.name} {list(map(float, plan.source.rgb))}",
-        "relight:to": f"{plan.target.name} {list(map(float, plan.target.rgb))}",
-        "relight:space": plan.space.name,
-    }
-    try:
-        write_image(
-            args.output, image, overwrite=args.overwrite, color_interop_id=interop or None, attributes=attributes
+        todo, is_batch = frames.tasks(args.inputs, args.output, args.frames)
+        todo, skipped = batch.check_outputs(
+            todo, overwrite=args.overwrite, skip_existing=args.skip_existing, batch=is_batch
         )
-    except FileExistsError as exc:
-        raise UsageError(str(exc)) from None
-    except ImageError as exc:
-        raise Failure(str(exc)) from None
-    return 0
+    except (frames.SettingsError, FileExistsError) as exc:
+        raise UsageError(str(exc)) from exc
+    make_folders = is_batch or args.output.endswith(("/", os.sep))
+
+    if not is_batch:  # one file: its error is the command's error
+        if not todo:
+            return 0  # --skip-existing and the output exists
+        planner = batch.Planner(settings)
+        try:
+            batch.relight_file(todo[0], planner, overwrite=args.overwrite, make_folders=make_folders)
+        except (frames.SettingsError, FileExistsError) as exc:
+            raise UsageError(str(exc)) from exc
+        except (ImageError, OSError) as exc:  # unreadable input, failed write (disk full, permissions)
+            raise Failure(batch.error_line(exc, todo[0])) from exc
+        for _, recipe in planner.created:
+            if args.verbose:
+                print(recipe.description, file=sys.stderr)
+            for note in recipe.warnings:
+                print(f"relight: warning: {note}", file=sys.stderr)
+        return 0
+
+    jobs = args.jobs or batch.cores()
+    progress = Progress(len(todo) + len(skipped), quiet=args.quiet)
+    try:
+        summary = batch.run(
+            todo,
+            settings,
+            jobs=jobs,
+            overwrite=args.overwrite,
+            fail_fast=args.fail_fast,
+            make_folders=make_folders,
+            skipped=skipped,
+            progress=progress,
+            debug=args.debug,
+            verbose=args.verbose,
+        )
+    except frames.SettingsError as exc:
+        progress.clear()  # a progress line on the terminal; the error is one line of its own
+        raise UsageError(str(exc)) from exc
+    progress.finish(summary.line())
+    return 1 if summary.failed else 0
 
 
 def cmd_info(args) -> int:
@@ -193,11 +189,24 @@ def cmd_illuminants(args) -> int:
     return 0
 
 
+DEBUG_HELP = "show the traceback of an error"
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit code 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="relight", description="Colour reflection and relighting with bilinear colour operators."
+    parser = Parser(
+        prog="relight",
+        description="Colour reflection and relighting with bilinear colour operators.",
+        epilog="exit status: 0 ok, 1 failure (a file could not be read or written), 2 usage error",
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     p = sub.add_parser("coefficients", help="print the 27 bilinear coefficients of a working space")
     p.add_argument(
@@ -221,9 +230,21 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--compare", metavar="OTHER", help="entry-by-entry table against another space or preset")
     p.set_defaults(run=cmd_coefficients)
 
-    p = sub.add_parser("apply", help="relight an image file from one illuminant to another")
-    p.add_argument("input", help="image file (EXR, HDR, TIFF, PNG, JPEG)")
-    p.add_argument("-o", "--output", required=True, help="output file; refused if it exists without --overwrite")
+    p = sub.add_parser(
+        "apply",
+        help="relight image files from one illuminant to another",
+        description="Relight one file, several files into a folder, or a frame sequence (shot.####.exr).",
+        epilog="exit status: 0 ok, 1 a file failed, 2 a usage error. Patterns: shot.####.exr or shot.%%04d.exr "
+        "(the frame number, zero-padded to the number of #); without --frames a pattern means the frames on disk.",
+    )
+    p.add_argument("inputs", nargs="+", metavar="input", help="image file (EXR, HDR, TIFF, PNG, JPEG) or frame pattern")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="output file; with several inputs a folder (ending in /) or an output frame pattern",
+    )
+    p.add_argument("--frames", help="frames of an input pattern: 1001-1100, 1001-1100x2, 1,5,7-9")
     p.add_argument("--from", dest="source", required=True, help="old illuminant: r,g,b, a name, 3200K, SPD CSV, map")
     p.add_argument("--to", dest="target", required=True, help="new illuminant, same forms as --from")
     p.add_argument("--space", default="lin_rec709", help="working space (default lin_rec709)")
@@ -234,7 +255,11 @@ def build_parser() -> argparse.ArgumentParser:
     control = p.add_mutually_exclusive_group()
     control.add_argument("--alpha", type=_triple, help="bilinear: energy transferred to r,g,b (section 6)")
     control.add_argument("--blend", type=float, help="bilinear: 0 = classical, 1 = native coefficients")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    p.add_argument("--skip-existing", action="store_true", help="leave frames whose output exists (counted skipped)")
+    p.add_argument("-j", "--jobs", type=int, default=1, help="frames relit in parallel processes (0: one per core)")
+    p.add_argument("--fail-fast", action="store_true", help="stop a batch at the first failed frame")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress, only errors and the summary")
     p.add_argument("-v", "--verbose", action="store_true", help="say what was detected and planned")
     p.set_defaults(run=cmd_apply)
 
@@ -249,22 +274,40 @@ def build_parser() -> argparse.ArgumentParser:
     from .render.commands import add_parsers  # argparse only: the renderer loads when a command runs
 
     add_parsers(sub)
+
+    # --- more subcommands: register them here, before --debug is added to every subcommand below ---
+    # e.g.  from .example import add_parsers as add_example; add_example(sub)
+    # -----------------------------------------------------------------------------------------------
+
+    for command in sub.choices.values():  # --debug before or after the subcommand
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=DEBUG_HELP)
     return parser
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    debug = getattr(args, "debug", False)
     try:
         return args.run(args)
-    except UsageError as exc:
+    except (UsageError, Failure) as exc:
+        if debug:
+            traceback.print_exc()
         print(f"relight: error: {exc}", file=sys.stderr)
-        return 2
-    except Failure as exc:
-        print(f"relight: error: {exc}", file=sys.stderr)
-        return 1
+        return 2 if isinstance(exc, UsageError) else 1
+    except KeyboardInterrupt:
+        if debug:
+            traceback.print_exc()
+        print("relight: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:
         return 0
+    except Exception as exc:  # a bug, or a failure nobody turned into a message: still one line
+        if debug:
+            traceback.print_exc()
+        detail = " ".join(str(exc).split())
+        print(f"relight: error: {type(exc).__name__}: {detail} (--debug shows the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":
