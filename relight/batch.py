@@ -73,12 +73,14 @@ class Recipe:
     plan: object = None  # the RelightPlan; not sent to worker processes when the matrix is enough
     any_shape: bool = True  # no image-map light: the same for every image size
 
-    def apply(self, rgb):
+    def apply(self, pixels, channels) -> None:
+        """Relight ``pixels[..., channels]`` of an (H, W, C) part in place."""
         if self.matrix is not None:
-            from .operators import apply_matrix
+            from .operators import apply_matrix_to_channels
 
-            return apply_matrix(rgb, self.matrix, out=rgb)
-        return self.plan.apply(rgb, out=rgb)
+            apply_matrix_to_channels(pixels, channels, self.matrix)
+        else:
+            pixels[..., channels] = self.plan.apply(pixels[..., channels])
 
     def portable(self) -> Recipe | None:
         """A copy that can go to another process, or None."""
@@ -191,7 +193,6 @@ def probe(path: str, planner: Planner) -> None:
 
 def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False) -> None:
     """Read ``task.source``, relight every colour group of every part, write ``task.output`` atomically."""
-    import numpy as np
 
     from .io import colour_channel_groups, read_image, write_image
 
@@ -205,8 +206,7 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
         recipe = planner.recipe(space, reason, part.pixels.shape[:2], task.source)
         first = first or recipe
         for _, idx in groups:
-            rgb = np.ascontiguousarray(part.pixels[..., idx])
-            part.pixels[..., idx] = recipe.apply(rgb)
+            recipe.apply(part.pixels, idx)
     if make_folders:
         Path(task.output).parent.mkdir(parents=True, exist_ok=True)
     write_image(task.output, image, overwrite=overwrite, color_interop_id=first.interop, attributes=first.attributes)

@@ -271,13 +271,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("methods", help="list the relight methods and what each needs").set_defaults(run=cmd_methods)
     sub.add_parser("illuminants", help="list the illuminant names").set_defaults(run=cmd_illuminants)
 
-    from .render.commands import add_parsers  # argparse only: the renderer loads when a command runs
+    # Fronts with their own modules register themselves; argparse only, their work loads when run.
+    from . import example
+    from .render import commands as render_commands
 
-    add_parsers(sub)
-
-    # --- more subcommands: register them here, before --debug is added to every subcommand below ---
-    # e.g.  from .example import add_parsers as add_example; add_example(sub)
-    # -----------------------------------------------------------------------------------------------
+    for front in (example, render_commands):
+        front.add_parsers(sub)
 
     for command in sub.choices.values():  # --debug before or after the subcommand
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=DEBUG_HELP)

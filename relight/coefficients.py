@@ -15,9 +15,11 @@ Coefficients come from three places:
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -293,4 +295,43 @@ def coefficients(space: str = "lin_rec709", *, cmfs: str = DEFAULT_CMFS, white: 
         return next(f() for p, f in PRESETS.items() if canonical_key(p) == canonical_key(space))
     from .spaces import working_space  # not `from . import spaces`: relight.spaces is the function
 
-    return compute_coefficients(working_space(space, config=config), cmfs=cmfs, white=white)
+    return for_space(working_space(space, config=config), cmfs=cmfs, white=white)
+
+
+# --- the checked-in table ---------------------------------------------------------------------------
+# Computing coefficients needs colour-science, whose import (0.5-1.5 s) dwarfs a one-file relight; the
+# studio config's spaces are therefore computed once by scripts/make_coefficient_table.py and stored.
+
+TABLE = Path(__file__).parent / "data" / "coefficients.json"
+
+
+@functools.lru_cache(maxsize=1)
+def _table() -> dict:
+    if not TABLE.exists():
+        return {}
+    entries = json.loads(TABLE.read_text())["entries"]
+    return {(e["provenance"]["space"], e["provenance"]["cmfs"], e["provenance"]["white"]): e for e in entries}
+
+
+def for_space(space, *, cmfs: str = DEFAULT_CMFS, white: str = "D65") -> Coefficients:
+    """:func:`compute_coefficients`, answered from the checked-in table when it holds this space with
+    the same RGB->XYZ matrix (to 1e-12), observer and white; computed otherwise."""
+    cmfs_name = resolve_cmfs(cmfs)
+    entry = _table().get((space.name, cmfs_name, "D65" if canonical_key(white) == "d65" else None))
+    if entry is not None and np.allclose(entry["provenance"]["rgb_to_xyz"], space.rgb_to_xyz, rtol=0, atol=1e-12):
+        provenance = {**entry["provenance"], "config": space.config_name, "table": "relight/data/coefficients.json"}
+        return Coefficients(np.array(entry["K"]), entry["name"], provenance)
+    return compute_coefficients(space, cmfs=cmfs, white=white)
+
+
+def write_table(path: Path = TABLE) -> None:
+    """Compute every scene-linear space of the built-in studio config, for each CIE observer, white D65."""
+    from .spaces import spaces, working_space
+
+    entries = [
+        compute_coefficients(working_space(name), cmfs=observer, white="D65").to_dict()
+        for name in spaces()
+        for observer in CMFS
+    ]
+    text = json.dumps({"generated_by": "python scripts/make_coefficient_table.py", "entries": entries}, indent=1)
+    Path(path).write_text(text + "\n")

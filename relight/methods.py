@@ -87,11 +87,11 @@ def coefficients_for(ctx: Context) -> Coefficients:
     """The context's coefficients, else those computed for its working space (cached per matrix)."""
     if ctx.coefficients is not None:
         return ctx.coefficients
-    from .coefficients import compute_coefficients
+    from .coefficients import for_space
 
     key = (ctx.space.name, ctx.space.rgb_to_xyz.tobytes(), ctx.cmfs)
     if key not in _COMPUTED:
-        _COMPUTED[key] = compute_coefficients(ctx.space, cmfs=ctx.cmfs)
+        _COMPUTED[key] = for_space(ctx.space, cmfs=ctx.cmfs)
     return _COMPUTED[key]
 
 

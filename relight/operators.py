@@ -122,6 +122,23 @@ def apply_matrix(pixels, m, out=None) -> np.ndarray:
     return out
 
 
+def apply_matrix_to_channels(image: np.ndarray, channels, m, *, rows: int = 4) -> np.ndarray:
+    """``m @ image[..., channels]`` in place for an (H, W, C) image, a band of rows at a time.
+
+    For image files: the colour channels are relit where they lie, beside alpha and data channels,
+    with a copy of one band at most, and with numpy rather than numba, whose 0.3 s start is more than
+    a whole 4K frame takes here (benchmarks/bench_files.py).
+    """
+    m = np.asarray(m, dtype=image.dtype).T
+    idx = list(channels)
+    for y in range(0, image.shape[0], rows):
+        band = image[y : y + rows]
+        rgb = band[..., idx]  # a copy of the band's colour channels
+        np.matmul(rgb, m, out=rgb)
+        band[..., idx] = rgb
+    return image
+
+
 def _output(out, shape, dtype) -> np.ndarray:
     """``out`` checked against the result's shape and dtype, or a new array."""
     if out is None:

@@ -82,7 +82,15 @@ def config_name(config) -> str:
 
 
 def _matrix(config, src: str, dst: str) -> np.ndarray:
-    """The 3x3 matrix OCIO applies from ``src`` to ``dst``, checked to be linear."""
+    """The 3x3 matrix OCIO applies from ``src`` to ``dst``, in double precision.
+
+    The processor's own ops are read back (``createGroupTransform``) and multiplied in float64, so the
+    matrix is exact to the digits the config holds; a chain that is not only matrices is probed through
+    the CPU processor (float32, about 1e-7) and checked to be linear.
+    """
+    exact = _exact_matrix(config.getProcessor(src, dst))
+    if exact is not None:
+        return exact
     cpu = config.getProcessor(src, dst).getDefaultCPUProcessor()
     probe = np.vstack([np.eye(3), [[0.18, 0.5, 2.0], [4.0, 0.03, 0.7]]]).astype(np.float32)
     mapped = np.array([cpu.applyRGB(list(map(float, v))) for v in probe])
@@ -90,6 +98,19 @@ def _matrix(config, src: str, dst: str) -> np.ndarray:
     if not np.allclose(mapped[3:], probe[3:] @ m.T, rtol=1e-4, atol=1e-6):
         raise ValueError(f"{src!r} -> {dst!r} is not a linear transform")
     return m
+
+
+def _exact_matrix(processor) -> np.ndarray | None:
+    """The product of a processor's ops when every op is a matrix without offset, else None."""
+    import PyOpenColorIO as ocio
+
+    m = np.eye(4)
+    for t in processor.createGroupTransform():
+        if not isinstance(t, ocio.MatrixTransform) or any(t.getOffset()):
+            return None
+        step = np.array(t.getMatrix(), dtype=np.float64).reshape(4, 4)
+        m = (np.linalg.inv(step) if t.getDirection() == ocio.TRANSFORM_DIR_INVERSE else step) @ m
+    return m[:3, :3].copy()
 
 
 def is_scene_linear(cs) -> bool:
@@ -110,8 +131,25 @@ def working_space(name: str, config=None) -> WorkingSpace:
         linear = ", ".join(spaces(cfg))
         what = "not a scene-linear colour space" if cs is not None else "unknown colour space"
         raise ValueError(f"{what} {name!r}; working spaces of this config: {linear}")
+    return WorkingSpace(cs.getName(), tuple(cs.getAliases()), _to_xyz_d65(cfg, cs.getName()), config_name(cfg))
+
+
+def _to_xyz_d65(cfg, name: str) -> np.ndarray:
+    """RGB -> D65 XYZ: through the ``aces_interchange`` role (ACES2065-1, then Bradford to D65), else
+    the ``cie_xyz_d65_interchange`` role when it is a scene-referred space."""
     interchange = cfg.getRoleColorSpace("aces_interchange")
-    if not interchange:
-        raise ValueError("the OCIO config defines no aces_interchange role to reach CIE XYZ from")
-    m = AP0_TO_XYZ_D65 @ _matrix(cfg, cs.getName(), interchange)
-    return WorkingSpace(cs.getName(), tuple(cs.getAliases()), m, config_name(cfg))
+    if interchange:
+        return AP0_TO_XYZ_D65 @ _matrix(cfg, name, interchange)
+    xyz = cfg.getColorSpace(cfg.getRoleColorSpace("cie_xyz_d65_interchange") or "")
+    if xyz is not None and xyz.getReferenceSpaceType() == _scene_reference():
+        return _matrix(cfg, name, xyz.getName())
+    raise ValueError(
+        "the OCIO config defines neither an aces_interchange role nor a scene-referred "
+        "cie_xyz_d65_interchange role to reach CIE XYZ from"
+    )
+
+
+def _scene_reference():
+    import PyOpenColorIO as ocio
+
+    return ocio.REFERENCE_SPACE_SCENE

@@ -167,3 +167,34 @@ def test_transfer_needs_a_channel_with_transfer():
         relight.coefficients("classical").with_transfer((0, 0, 0.5))
     with pytest.raises(ValueError, match="three finite"):
         relight.coefficients("iso_rgb_rr5227").with_transfer((0, np.nan, 1))
+
+
+def test_checked_in_table_is_what_the_computation_gives(tmp_path):
+    from relight.coefficients import TABLE, write_table
+
+    write_table(tmp_path / "table.json")
+    fresh, shipped = (json.loads(p.read_text())["entries"] for p in (tmp_path / "table.json", TABLE))
+    assert [e["name"] for e in fresh] == [e["name"] for e in shipped], "rerun scripts/make_coefficient_table.py"
+    for a, b in zip(fresh, shipped, strict=True):
+        np.testing.assert_allclose(a["K"], b["K"], rtol=0, atol=1e-12, err_msg=a["name"])
+
+
+def test_table_is_used_only_for_the_same_matrix():
+    from relight.coefficients import compute_coefficients, for_space
+    from relight.spaces import WorkingSpace, working_space
+
+    ws = working_space("lin_rec709")
+    shipped = for_space(ws)
+    assert shipped.provenance["table"] == "relight/data/coefficients.json"
+    np.testing.assert_allclose(shipped.K, compute_coefficients(ws).K, rtol=0, atol=1e-12)
+    other = WorkingSpace(ws.name, ws.aliases, ws.rgb_to_xyz * [[1.0], [1.0], [1.001]], "a user's config")
+    assert "table" not in for_space(other).provenance
+
+
+def test_default_coefficients_load_without_colour_science():
+    import subprocess
+    import sys
+
+    code = "import sys, relight; relight.coefficients('ACEScg'); print('colour' in sys.modules)"
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.strip() == "False"
