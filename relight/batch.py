@@ -192,10 +192,35 @@ def probe(path: str, planner: Planner) -> None:
 
 
 def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False) -> None:
-    """Read ``task.source``, relight every colour group of every part, write ``task.output`` atomically."""
+    """Read ``task.source``, relight every colour group of every part, write ``task.output`` atomically.
 
-    from .io import colour_channel_groups, read_image, write_image
+    A single-part scanline EXR relit by one matrix is streamed band by band (:func:`relight.io.stream_image`);
+    anything else is read whole, relit part by part, and written back.
+    """
+    from .io import colour_channel_groups, read_header, read_image, stream_image, streamable, write_image
 
+    format_name, specs = read_header(task.source)
+    if make_folders:
+        Path(task.output).parent.mkdir(parents=True, exist_ok=True)
+    if streamable(format_name, specs) and colour_channel_groups(specs[0]):
+        space, reason = planner.space_of(specs[0], format_name, task.source)
+        recipe = planner.recipe(space, reason, (specs[0].height, specs[0].width), task.source)
+        if recipe.matrix is not None:
+            groups = [idx for _, idx in colour_channel_groups(specs[0])]
+
+            def relight_band(band):
+                for idx in groups:
+                    recipe.apply(band, idx)
+
+            stream_image(
+                task.source,
+                task.output,
+                relight_band,
+                overwrite=overwrite,
+                color_interop_id=recipe.interop,
+                attributes=recipe.attributes,
+            )
+            return
     image = read_image(task.source)
     space, reason = planner.space_of(image.parts[0].spec, image.format_name, task.source)
     first = None
@@ -207,8 +232,6 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
         first = first or recipe
         for _, idx in groups:
             recipe.apply(part.pixels, idx)
-    if make_folders:
-        Path(task.output).parent.mkdir(parents=True, exist_ok=True)
     write_image(task.output, image, overwrite=overwrite, color_interop_id=first.interop, attributes=first.attributes)
 
 

@@ -272,10 +272,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("illuminants", help="list the illuminant names").set_defaults(run=cmd_illuminants)
 
     # Fronts with their own modules register themselves; argparse only, their work loads when run.
-    from . import example
+    from . import example, ocio_commands
+    from .bench import commands as bench_commands
     from .render import commands as render_commands
 
-    for front in (example, render_commands):
+    for front in (example, ocio_commands, render_commands, bench_commands):
         front.add_parsers(sub)
 
     for command in sub.choices.values():  # --debug before or after the subcommand

@@ -37,7 +37,10 @@ __all__ = [
     "Part",
     "colour_channel_groups",
     "detected_space",
+    "read_header",
     "read_image",
+    "stream_image",
+    "streamable",
     "write_image",
 ]
 
@@ -410,10 +413,18 @@ def write_image(
     for part, spec in zip(image.parts, specs, strict=True):
         if part.subimage in mipmapped and not spec.getattribute("textureformat"):
             spec.attribute("textureformat", "Plain Texture")  # OIIO's EXR writer adds MIP levels only then
-    # Same folder, so the rename is atomic; same extension, for tools that look at it.
+    _commit(path, overwrite, lambda tmp: _write_file(tmp, path, image, specs))
+
+
+def _commit(path: Path, overwrite: bool, write) -> None:
+    """Call ``write(tmp)`` for a temporary file beside ``path``, sync it, then rename it to ``path``.
+
+    Same folder, so the rename is atomic; same extension, for tools that look at it. Any error, the
+    caller's included, removes the temporary file and leaves ``path`` as it was.
+    """
     tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
     try:
-        _write_file(tmp, path, image, specs)
+        write(tmp)
         if path.exists():  # keep the replaced file's permissions
             os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
         _fsync(tmp)
@@ -428,3 +439,87 @@ def write_image(
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+# --- streaming: one scanline part, band by band ----------------------------------------------------
+
+
+def read_header(path: str | os.PathLike) -> tuple[str, list]:
+    """The format name and the spec of every subimage and MIP level, without reading pixels."""
+    path = Path(path)
+    if not path.is_file():
+        raise ImageError(f"{path}: no such file")
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise ImageError(f"{path}: not an image OpenImageIO can read ({_oiio_error(None)})")
+    try:
+        specs, subimage = [], 0
+        while inp.seek_subimage(subimage, 0):
+            miplevel = 0
+            while inp.seek_subimage(subimage, miplevel):
+                specs.append(oiio.ImageSpec(inp.spec()))
+                miplevel += 1
+            subimage += 1
+        return inp.format_name(), specs
+    finally:
+        inp.close()
+
+
+def streamable(format_name: str, specs: list) -> bool:
+    """Whether :func:`stream_image` can copy this file exactly: one scanline EXR part of half/float channels."""
+    if format_name != "openexr" or len(specs) != 1:
+        return False
+    spec = specs[0]
+    return not spec.deep and spec.tile_width == 0 and set(_channel_formats(spec)) <= {"half", "float"}
+
+
+def stream_image(
+    src: str | os.PathLike,
+    dst: str | os.PathLike,
+    band_fn,
+    *,
+    overwrite: bool = False,
+    color_interop_id: str | None = None,
+    attributes: dict | None = None,
+    rows: int = 64,
+) -> None:
+    """Read ``src`` ``rows`` scanlines at a time, call ``band_fn(pixels)`` on each (rows, W, C) float32
+    band to change it in place, and write it to ``dst`` with :func:`write_image`'s metadata rules and
+    atomic commit. Only for :func:`streamable` files.
+
+    Half and float survive float32 exactly, so untouched channels are copied bit for bit. Holding one
+    band instead of the image, the file is decoded, relit and encoded in cache-sized pieces: 1.5x
+    faster than reading the whole image, then writing it (benchmarks/bench_files.py).
+    """
+    src, path = Path(src), Path(dst)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path}: already exists; pass overwrite=True (--overwrite) to replace it")
+    inp = oiio.ImageInput.open(str(src))
+    if inp is None:
+        raise ImageError(f"{src}: not an image OpenImageIO can read ({_oiio_error(None)})")
+    try:
+        spec = oiio.ImageSpec(inp.spec())
+        out_spec = _output_spec(Part(spec, None), color_interop_id, attributes)
+
+        def write(tmp: Path) -> None:
+            out = oiio.ImageOutput.create(str(path))
+            try:
+                if not out.open(str(tmp), out_spec, "Create"):
+                    raise ImageError(f"{path}: cannot create: {_oiio_error(out)}")
+                for y in range(spec.y, spec.y + spec.height, rows):
+                    end = min(y + rows, spec.y + spec.height)
+                    band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, "float")
+                    if band is None:
+                        raise ImageError(f"{src}: cannot read scanlines {y}-{end}: {_oiio_error(inp)}")
+                    band = band.reshape(end - y, spec.width, spec.nchannels)
+                    band_fn(band)
+                    if not out.write_scanlines(y, end, 0, band):
+                        raise ImageError(f"{path}: cannot write scanlines {y}-{end}: {_oiio_error(out)}")
+                if not out.close():
+                    raise ImageError(f"{path}: cannot finish the file: {_oiio_error(out)}")
+            finally:
+                out.close()
+
+        _commit(path, overwrite, write)
+    finally:
+        inp.close()

@@ -167,3 +167,6 @@ def methods() -> list[Method]:
 
 
 from . import spectral  # noqa: E402,F401  (registers the spectral methods)
+
+# isort: split
+from . import auto  # noqa: E402,F401  (registers method="auto", after the spectral methods it may pick)

@@ -574,3 +574,73 @@ def test_png_gets_new_colour_space(tmp_path, rng):
     write_with_oiio(src, [(rgb_spec(8, 8, "uint8", ("R", "G", "B")), rng.uniform(0, 1, (8, 8, 3)).astype(np.float32))])
     rio.write_image(dst, rio.read_image(src), color_interop_id="srgb_rec709_scene")
     assert rio.detected_space(specs(dst)[0])[0] == "srgb_rec709_scene"
+
+
+# --- streaming ----------------------------------------------------------------------------------
+
+
+def _scanline_exr(path, *, tiled=False):
+    """RGBA half + Z float, an offset data window, 70 rows (not a multiple of the band)."""
+    rng = np.random.default_rng(7)
+    w, h = 24, 70
+    spec = oiio.ImageSpec(w, h, 5, "half")
+    spec.channelnames = ("R", "G", "B", "A", "Z")
+    spec.channelformats = (oiio.HALF,) * 4 + (oiio.FLOAT,)
+    spec.x, spec.y = 3, -5
+    spec.attribute("compression", "zip")
+    spec.attribute("chromaticities", oiio.TypeDesc("float[8]"), (0.64, 0.33, 0.3, 0.6, 0.15, 0.06, 0.3127, 0.329))
+    if tiled:
+        spec.tile_width = spec.tile_height = 16
+    pixels = (rng.random((h, w, 5)) * 8).astype(np.float32)
+    pixels[..., :4] = pixels[..., :4].astype(np.float16)
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec) and out.write_image(pixels) and out.close()
+    return pixels
+
+
+def _double_rgb(band):
+    band[..., :3] *= 2
+
+
+def test_stream_equals_read_relight_write(tmp_path):
+    src = tmp_path / "in.exr"
+    _scanline_exr(src)
+    fmt, specs = rio.read_header(src)
+    assert rio.streamable(fmt, specs)
+    rio.stream_image(src, tmp_path / "s.exr", _double_rgb, color_interop_id="lin_rec709_scene", rows=16)
+    image = rio.read_image(src)
+    _double_rgb(image.parts[0].pixels)
+    rio.write_image(tmp_path / "w.exr", image, color_interop_id="lin_rec709_scene")
+    streamed, whole = rio.read_image(tmp_path / "s.exr").parts[0], rio.read_image(tmp_path / "w.exr").parts[0]
+    np.testing.assert_array_equal(streamed.pixels, whole.pixels)
+    assert streamed.formats == whole.formats == ("half",) * 4 + ("float",)
+    assert (streamed.spec.x, streamed.spec.y) == (3, -5)
+    assert streamed.spec.getattribute("chromaticities") is None
+    assert streamed.spec.getattribute("colorInteropID") == "lin_rec709_scene"
+    assert streamed.spec.getattribute("compression") == "zip"
+
+
+def test_stream_failure_leaves_nothing(tmp_path):
+    src = tmp_path / "in.exr"
+    _scanline_exr(src)
+
+    def fail_late(band, calls=[]):  # noqa: B006 - counts the calls
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("injected")
+
+    with pytest.raises(RuntimeError):
+        rio.stream_image(src, tmp_path / "out.exr", fail_late, rows=16)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.exr"]
+    with pytest.raises(FileExistsError):
+        rio.stream_image(src, src, _double_rgb)
+
+
+def test_only_single_scanline_parts_stream(tmp_path):
+    _scanline_exr(tmp_path / "t.exr", tiled=True)
+    assert not rio.streamable(*rio.read_header(tmp_path / "t.exr"))
+    for sample in ("ScanLines_Carrots.exr", "Chromaticities_Rec709.exr"):
+        path = Path("/work/shared/data/openexr-images") / sample
+        if not path.exists():
+            path = Path(__file__).resolve().parents[2] / "shared" / "data" / "openexr-images" / sample
+        assert rio.streamable(*rio.read_header(path))

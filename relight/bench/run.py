@@ -1,0 +1,86 @@
+"""``relight bench``: accuracy, speed, stability; JSON, CSV and PNGs in one output folder."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from . import accuracy, chart, data, speed, stability
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items() if k != "coefficients"}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return None if not np.isfinite(x) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def _csv(path: str, rows: list[dict]) -> None:
+    keys = [k for k in rows[0] if not isinstance(rows[0][k], dict)]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k) for k in keys})
+
+
+def run(outdir: str, quick: bool = False, log=print) -> dict:
+    """Run everything and write bench.json, accuracy.csv, speed.csv, stability.csv, speed_vs_error.png and
+    conditioning_xy.png into ``outdir`` (created). Returns the JSON's content."""
+    os.makedirs(outdir, exist_ok=True)
+    t0 = time.perf_counter()
+    command = "relight bench" + (" --quick" if quick else "") + f" -o {outdir}"
+    log(f"accuracy ({'quick: ' if quick else ''}{', '.join(data.evaluation_sets(quick))})")
+    acc = accuracy.run(quick, log)
+    log("speed")
+    spd = speed.run(accuracy.variants(), quick, log)
+    log("stability")
+    stab = stability.run(quick, log)
+    by = {(r["method"], r["task"]): r for r in acc["results"]}
+    points = [
+        dict(
+            method=s["method"],
+            frame_mpix_s=s["frame_mpix_s"],
+            apply_mpix_s=s["apply_mpix_s"],
+            mean_de00=by[(s["method"], "relighting")]["mean_de00"],
+            reflection_mean_de00=by[(s["method"], "reflection")]["mean_de00"],
+        )
+        for s in spd["global_path"]
+    ]
+    chart_path = os.path.join(outdir, "speed_vs_error.png")
+    front = chart.speed_vs_error(
+        points, chart_path, f"{command}  ({spd['image']}, {data.SPACE}; error: relighting task)"
+    )
+    chart.conditioning_map(os.path.join(outdir, "conditioning_xy.png"), n=80 if quick else 240)
+    result = dict(
+        command=command,
+        quick=quick,
+        python=sys.version.split()[0],
+        accuracy=acc,
+        speed=spd,
+        stability=stab,
+        chart=dict(points=points, pareto_front=front),
+        seconds=time.perf_counter() - t0,
+    )
+    with open(os.path.join(outdir, "bench.json"), "w") as f:
+        json.dump(_jsonable(result), f, indent=1, ensure_ascii=False)
+    _csv(os.path.join(outdir, "accuracy.csv"), acc["results"])
+    _csv(os.path.join(outdir, "speed.csv"), spd["global_path"] + spd["per_pixel_path"])
+    _csv(os.path.join(outdir, "side_by_side.csv"), spd["side_by_side"])
+    _csv(os.path.join(outdir, "stability.csv"), stab["rows"])
+    log(f"Pareto front: {', '.join(front)}")
+    log(
+        f"wrote {outdir}/bench.json, accuracy.csv, speed.csv, side_by_side.csv, stability.csv, "
+        f"speed_vs_error.png, conditioning_xy.png in {result['seconds']:.1f} s"
+    )
+    return result
