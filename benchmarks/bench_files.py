@@ -14,8 +14,8 @@ timed the two outputs are compared to half precision and their compression and p
 Timed, interleaved (tool order alternates every round), each a fresh process:
 - `relight apply IN -o OUT --from ... --to ... --overwrite` (the whole CLI process);
 - `oiiotool IN --ccmatrix M -o OUT`;
-- a phase child: `relight apply`'s own steps (relight.batch: read, plan, relight, write) in a fresh
-  Python process with a clock around each, to show where the CLI's time goes.
+- a phase child: the steps of `relight apply`'s whole-image path (relight.batch: read, plan, relight,
+  write; the path of files that cannot be streamed) in a fresh process with a clock around each.
 Peak memory is each child's resident high-water mark (GNU time %M), against the decoded image
 (3840*2160*3 float32, the array relight holds) and against an import-only child's baseline.
 """
@@ -263,7 +263,10 @@ def main() -> int:
         for name, (walls, peaks) in fixed.items():
             print(f"| `{name}` | {median(walls):.3f} | {max(peaks) / 2**20:.0f} |")
         print()
-        print("Where the CLI's time goes (phase child: a fresh process, medians, s):")
+        print(
+            "Where the time goes on the whole-image path (files that cannot be streamed; "
+            "phase child: a fresh process, medians, s):"
+        )
         print()
         keys = list(runs[COMPRESSIONS[0]]["phases"][0])
         print("| compression | " + " | ".join(keys) + " | sum |")

@@ -66,7 +66,8 @@ class RelightPlan:
             return apply_matrix(pixels, m, out=out)
         pixels = np.asarray(pixels)
         dtype = pixels.dtype if pixels.dtype in (np.float32, np.float64) else np.float32
-        work = _convert(self, pixels.astype(dtype, copy=True), inverse=False)
+        converted = self.encoded_input or self.to_working is not None  # then work is changed in place
+        work = _convert(self, pixels.astype(dtype, copy=converted), inverse=False)
         if self.plan.matrix is not None:
             work = apply_matrix(work, self.plan.matrix, out=work)
         else:

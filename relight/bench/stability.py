@@ -28,11 +28,17 @@ ENGINE = {
     "near-singular divisor (global RGB light)": "the constant divisor's matrix is regularised below threshold "
     "and the plan carries the warning",
     "near-black pixels (1e-30)": "linear: exact scaling; denormals kept (no flush-to-zero)",
-    "near-black light map (1e-6)": "the kernel scales each divisor to max |a| = 1 before the determinant",
+    "near-black light map (1e-6)": (
+        "the conditioning test is scale-free (|det A| against ||A||³): a dim light divides exactly; below "
+        "about 1e-12 float32 underflows and the pixel goes to the float64 regularised path (masked)"
+    ),
     "negative values (ACEScg)": "matrices apply as is; Smits extends linearly; ⊘ of a negative divisor is exact "
     "unless ill-conditioned",
     "HDR 1e6 pixels": "linear in the pixel: exact scaling in float32",
-    "HDR 1e6 light map": "divisor scaled before the determinant: no float32 overflow",
+    "HDR 1e6 light map": (
+        "the test uses ||A||³, not its square: float32 holds divisors to about 1e12; beyond, the pixel goes "
+        "to the float64 regularised path (masked)"
+    ),
     "NaN/Inf pixels": "IEEE semantics: the bad pixel stays non-finite, its neighbours are untouched",
     "NaN/Inf in light map": "refused when the map is resolved: one-line error naming the map (no output)",
 }
