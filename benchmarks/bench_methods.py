@@ -29,6 +29,7 @@ import numpy as np
 
 import relight
 from relight import spectral
+from relight.bench.speed import best_of
 from relight.engine import plan_relight
 from relight.illuminants import resolve
 
@@ -46,15 +47,6 @@ METHODS = (
 TARGETS = ("A", "FL2", "FL11", "HPS")
 
 
-def best_of(fn, n=3):
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
-
-
 def speed(height: int, width: int) -> list[dict]:
     image = np.random.default_rng(2004).random((height, width, 3), dtype=np.float32)
     mpix = height * width / 1e6
@@ -63,10 +55,10 @@ def speed(height: int, width: int) -> list[dict]:
         t0 = time.perf_counter()
         plan = plan_relight("D65", "A", space=SPACE, method=method)
         first = time.perf_counter() - t0
-        cached = best_of(lambda method=method: plan_relight("D65", "A", space=SPACE, method=method))
+        cached = best_of(lambda method=method: plan_relight("D65", "A", space=SPACE, method=method), 3)
         plan.apply(image[:4])  # compile / warm up
         out = np.empty_like(image)
-        applied = best_of(lambda plan=plan, out=out: plan.apply(image, out=out))
+        applied = best_of(lambda plan=plan, out=out: plan.apply(image, out=out), 3)
         rows.append(dict(method=method, plan_first_s=first, plan_cached_s=cached, apply_s=applied))
     base = rows[0]["apply_s"]
     print(f"speed: D65 -> A on {width}x{height} float32 ({SPACE}); apply = best of 3")

@@ -16,7 +16,8 @@ class Failure(Exception):
     """The job could not be done (an unreadable file, a failed write): one line, exit code 1."""
 
 
-def _triple(text: str) -> tuple[float, float, float]:
+def rgb_triple(text: str) -> tuple[float, float, float]:
+    """argparse type for ``r,g,b``; the fronts in their own modules use it too."""
     try:
         values = tuple(float(v) for v in text.replace(" ", "").split(","))
     except ValueError:
@@ -223,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--config", help="an OCIO config file (default: OCIO's built-in studio config)")
     control = p.add_mutually_exclusive_group()
-    control.add_argument("--alpha", type=_triple, help="energy transferred to r,g,b (section 6), e.g. 0,0,1")
+    control.add_argument("--alpha", type=rgb_triple, help="energy transferred to r,g,b (section 6), e.g. 0,0,1")
     control.add_argument("--blend", type=float, help="0 = classical product, 1 = these coefficients")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="print the coefficients as JSON")
@@ -253,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coefficients", help="bilinear coefficients preset, e.g. iso_rgb_rr5227 (default: computed)")
     p.add_argument("--config", help="an OCIO config file (default: OCIO's built-in studio config)")
     control = p.add_mutually_exclusive_group()
-    control.add_argument("--alpha", type=_triple, help="bilinear: energy transferred to r,g,b (section 6)")
+    control.add_argument("--alpha", type=rgb_triple, help="bilinear: energy transferred to r,g,b (section 6)")
     control.add_argument("--blend", type=float, help="bilinear: 0 = classical, 1 = native coefficients")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--skip-existing", action="store_true", help="leave frames whose output exists (counted skipped)")

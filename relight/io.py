@@ -242,6 +242,16 @@ def _read_part(inp: oiio.ImageInput, path: Path, subimage: int, miplevel: int) -
     return Part(spec, pixels.reshape(spec.height, spec.width, n), subimage, miplevel)
 
 
+def _open(path: Path) -> oiio.ImageInput:
+    """An open ImageInput, or an ImageError that names the file."""
+    if not path.is_file():
+        raise ImageError(f"{path}: no such file")
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise ImageError(f"{path}: not an image OpenImageIO can read ({_oiio_error(None)})")
+    return inp
+
+
 def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> Image:
     """Read every subimage and MIP level of an image file.
 
@@ -262,11 +272,7 @@ def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> Image
         colour channels.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ImageError(f"{path}: no such file")
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise ImageError(f"{path}: not an image OpenImageIO can read ({_oiio_error(None)})")
+    inp = _open(path)
     try:
         image = Image(path, inp.format_name())
         subimage = 0
@@ -446,12 +452,7 @@ def _commit(path: Path, overwrite: bool, write) -> None:
 
 def read_header(path: str | os.PathLike) -> tuple[str, list]:
     """The format name and the spec of every subimage and MIP level, without reading pixels."""
-    path = Path(path)
-    if not path.is_file():
-        raise ImageError(f"{path}: no such file")
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise ImageError(f"{path}: not an image OpenImageIO can read ({_oiio_error(None)})")
+    inp = _open(Path(path))
     try:
         specs, subimage = [], 0
         while inp.seek_subimage(subimage, 0):
@@ -494,9 +495,7 @@ def stream_image(
     src, path = Path(src), Path(dst)
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path}: already exists; pass overwrite=True (--overwrite) to replace it")
-    inp = oiio.ImageInput.open(str(src))
-    if inp is None:
-        raise ImageError(f"{src}: not an image OpenImageIO can read ({_oiio_error(None)})")
+    inp = _open(src)
     try:
         spec = oiio.ImageSpec(inp.spec())
         out_spec = _output_spec(Part(spec, None), color_interop_id, attributes)

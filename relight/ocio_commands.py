@@ -6,23 +6,7 @@ each (plus its ``.ocioz`` archive); ``relight ocio spaces`` lists a config's wor
 
 from __future__ import annotations
 
-import argparse
-
-
-def _usage(msg):
-    from .cli import UsageError
-
-    return UsageError(msg)
-
-
-def _triple(text: str):
-    try:
-        values = tuple(float(v) for v in text.replace(" ", "").split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3:
-        raise argparse.ArgumentTypeError(f"expected three numbers r,g,b, got {text!r}")
-    return values
+from .cli import UsageError, rgb_triple
 
 
 def _specs(args):
@@ -30,11 +14,11 @@ def _specs(args):
 
     sources, targets, names = args.source or [], args.target or [], args.name or []
     if len(sources) != len(targets):
-        raise _usage(f"give --from and --to in pairs (got {len(sources)} --from, {len(targets)} --to)")
+        raise UsageError(f"give --from and --to in pairs (got {len(sources)} --from, {len(targets)} --to)")
     if names and len(names) != len(sources):
-        raise _usage(f"give one --name per --from/--to pair (got {len(names)} for {len(sources)})")
+        raise UsageError(f"give one --name per --from/--to pair (got {len(names)} for {len(sources)})")
     if not sources and not args.preset:
-        raise _usage("nothing to export: give --from and --to, or --preset FILE")
+        raise UsageError("nothing to export: give --from and --to, or --preset FILE")
     common = dict(
         space=args.space, method=args.method, coefficients=args.coefficients, alpha=args.alpha, blend=args.blend
     )
@@ -56,12 +40,12 @@ def cmd_export(args) -> int:
 
     out = os.path.abspath(args.output)
     if os.path.isfile(out):
-        raise _usage(f"-o must be a folder, {out} is a file")
+        raise UsageError(f"-o must be a folder, {out} is a file")
     if os.path.isdir(out) and os.listdir(out) and not args.overwrite:
-        raise _usage(f"{out} is not empty; pass --overwrite to write into it")
+        raise UsageError(f"{out} is not empty; pass --overwrite to write into it")
     parent = os.path.dirname(out)
     if not os.path.isdir(parent):
-        raise _usage(f"output folder's parent does not exist: {parent}")
+        raise UsageError(f"output folder's parent does not exist: {parent}")
     try:
         ex = ocio.build(_specs(args), config=args.config, preview_view=args.preview_view)
         tmp = tempfile.mkdtemp(prefix=".relight-ocio-", dir=parent)  # nothing partial is left in -o
@@ -73,7 +57,7 @@ def cmd_export(args) -> int:
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
     except ValueError as exc:
-        raise _usage(str(exc).splitlines()[0]) from None
+        raise UsageError(str(exc).splitlines()[0]) from None
     for look in ex.looks:
         print(f"look {look.name}: {look.clf} (working space {look.space}), {look.lmt_clf} (ACES2065-1)")
     print(
@@ -91,7 +75,7 @@ def cmd_spaces(args) -> int:
     try:
         report = spaces_report(args.config)
     except ValueError as exc:
-        raise _usage(str(exc).splitlines()[0]) from None
+        raise UsageError(str(exc).splitlines()[0]) from None
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -126,7 +110,7 @@ def add_parsers(sub) -> None:
     e.add_argument("--method", default="bilinear", help="a matrix method, see `relight methods` (default bilinear)")
     e.add_argument("--coefficients", help="bilinear coefficients preset, e.g. iso_rgb_rr5227 (default: computed)")
     control = e.add_mutually_exclusive_group()
-    control.add_argument("--alpha", type=_triple, help="bilinear: energy transferred to r,g,b (section 6)")
+    control.add_argument("--alpha", type=rgb_triple, help="bilinear: energy transferred to r,g,b (section 6)")
     control.add_argument("--blend", type=float, help="bilinear: 0 = classical, 1 = native coefficients")
     e.add_argument("--config", help="the OCIO config to extend (default: the built-in studio config for OCIO 2.1)")
     e.add_argument("--name", action="append", help="look name (letters, digits, _ . -), one per --from/--to")

@@ -8,11 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-
-def _usage(msg):
-    from ..cli import UsageError
-
-    return UsageError(msg)
+from ..cli import UsageError, rgb_triple
 
 
 def _coefficients(args):
@@ -22,7 +18,7 @@ def _coefficients(args):
         K = relight.coefficients(args.space)
         return K.with_transfer(args.alpha) if args.alpha is not None else K
     except ValueError as exc:
-        raise _usage(str(exc)) from None
+        raise UsageError(str(exc)) from None
 
 
 def _check_output(path: str, ext: str, overwrite: bool):
@@ -30,12 +26,12 @@ def _check_output(path: str, ext: str, overwrite: bool):
     import os
 
     if os.path.exists(path) and not overwrite:
-        raise _usage(f"{path}: already exists; pass --overwrite to replace it")
+        raise UsageError(f"{path}: already exists; pass --overwrite to replace it")
     if not path.lower().endswith(ext):
-        raise _usage(f"output must be a {ext} file, got {path!r}")
+        raise UsageError(f"output must be a {ext} file, got {path!r}")
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
-        raise _usage(f"output folder does not exist: {folder}")
+        raise UsageError(f"output folder does not exist: {folder}")
 
 
 def _print_stats(stats: dict):
@@ -58,7 +54,7 @@ def cmd_render(args) -> int:
             sc, args.light, K=K, size=(args.width, args.height), n_bands=args.bands, light_samples=args.light_samples
         )
     except ValueError as exc:
-        raise _usage(str(exc)) from None
+        raise UsageError(str(exc)) from None
     images = {m: out[m]["rgb"] for m in direct.METHODS}
     ref = out["spectral"]
     mask = (ref["material"] >= 0) & (ref["emission"] == 0)
@@ -158,19 +154,13 @@ def patch_image(setup, B, size):
     return img
 
 
-def _triple(text):
-    from ..cli import _triple as parse
-
-    return parse(text)
-
-
 def _common(p, default_scene):
     p.add_argument("scene", nargs="?", default=default_scene, choices=("cornell", "lounge"))
     p.add_argument("-o", "--output", required=True, help="EXR to write (the chosen method's image)")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--method", default="bilinear", choices=("classical", "bilinear", "spectral"))
     p.add_argument("--space", default="lin_rec709", help="working space or preset of the coefficients")
-    p.add_argument("--alpha", type=_triple, help="transfer to r,g,b (section 6), e.g. 0,0,1 for fig. 6")
+    p.add_argument("--alpha", type=rgb_triple, help="transfer to r,g,b (section 6), e.g. 0,0,1 for fig. 6")
     p.add_argument("--bands", type=int, default=76, help="spectral bands of the reference (1..76, default 76)")
     p.add_argument("--sheet", help="also write the classical | bilinear | spectral | dE00 sheet to this PNG")
     p.add_argument("--width", type=int, default=400)
