@@ -1,19 +1,23 @@
-"""File-to-file benchmark: `relight apply` against `oiiotool --ccmatrix` on a 3840x2160 half RGB EXR.
+"""File-to-file benchmark: `relight apply` against `oiiotool --ccmatrix` and `ocioconvert --lut` (the
+exported CLF) on 3840x2160 RGB EXRs, half and float, uncompressed, ZIP and PIZ.
 
-    python benchmarks/bench_files.py [--repeats 5] [--workdir DIR] [--markdown]
+    python benchmarks/bench_files.py [--repeats 5] [--workdir DIR]
 
 The frame is the bundled example photograph (relight/data/examples/MtTamWest.exr) cropped to 16:9 and
 upscaled to 3840x2160 (OIIO's default resize filter), with 1% multiplicative Gaussian grain (seed 2004)
-so that it compresses like a real 4K plate rather than a smooth upscale; written as half RGB with no
-compression, ZIP and PIZ.
+so that it compresses like a real 4K plate rather than a smooth upscale; written as half and as float
+RGB, with no compression, ZIP and PIZ.
 
-Both tools get the same 3x3 matrix, the paper's section 7.2 relight (bilinear, lin_rec709, blue sky
-0.4,0.9,1.0 to yellow 1.0,0.9,0.1); oiiotool takes it transposed (row vectors). Before anything is
-timed the two outputs are compared to half precision and their compression and pixel type checked.
+Every tool applies the same relight, the paper's section 7.2 (bilinear, lin_rec709, blue sky
+0.4,0.9,1.0 to yellow 1.0,0.9,0.1): oiiotool as its 3x3 matrix transposed (it multiplies row vectors),
+ocioconvert as the CLF that `relight ocio export` writes. Before anything is timed every output is
+compared with relight's to one ulp of the pixel type, and its pixel type and compression checked (a
+tool that changes them is named in a "check" line).
 
-Timed, interleaved (tool order alternates every round), each a fresh process:
+Timed, interleaved (tool order reverses every round), each a fresh process:
 - `relight apply IN -o OUT --from ... --to ... --overwrite` (the whole CLI process);
 - `oiiotool IN --ccmatrix M -o OUT`;
+- `ocioconvert --bitdepth half|float --lut relight.clf IN OUT`;
 - a phase child: the steps of `relight apply`'s whole-image path (relight.batch: read, plan, relight,
   write; the path of files that cannot be streamed) in a fresh process with a clock around each.
 Peak memory is each child's resident high-water mark (GNU time %M), against the decoded image
@@ -37,6 +41,9 @@ from pathlib import Path
 W, H = 3840, 2160
 SOURCE, TARGET = "0.4,0.9,1.0", "1.0,0.9,0.1"
 COMPRESSIONS = ("none", "zip", "piz")
+TOOLS = ("relight", "oiiotool", "ocioconvert")
+PIXEL_TYPES = ("half", "float")
+FRAMES = tuple(f"{t} {c}" for t in PIXEL_TYPES for c in COMPRESSIONS)  # "half zip", ...
 
 PHASE_CHILD = r"""
 import json, sys, time
@@ -106,16 +113,17 @@ def make_frame(folder: Path) -> dict[str, Path]:
     px = np.maximum(px, 0) * (1 + 0.01 * rng.standard_normal(px.shape, dtype=np.float32))
     px = np.ascontiguousarray(px, dtype=np.float32)
     paths = {}
-    for comp in COMPRESSIONS:
-        out_spec = oiio.ImageSpec(W, H, 3, "half")
+    for frame in FRAMES:
+        ptype, comp = frame.split()
+        out_spec = oiio.ImageSpec(W, H, 3, ptype)
         out_spec.channelnames = ("R", "G", "B")
         out_spec.attribute("compression", comp)
-        path = folder / f"frame_{comp}.exr"
+        path = folder / f"frame_{ptype}_{comp}.exr"
         out = oiio.ImageOutput.create(str(path))
         if not (out.open(str(path), out_spec) and out.write_image(px)):
             raise RuntimeError(out.geterror())
         out.close()
-        paths[comp] = path
+        paths[frame] = path
     return paths
 
 
@@ -131,38 +139,65 @@ def cli_argv(src: Path, dst: Path) -> list[str]:
     return [exe, *pre, "apply", str(src), "-o", str(dst), "--from", SOURCE, "--to", TARGET, "--overwrite"]
 
 
+def export_clf(folder: Path) -> Path:
+    """The same relight as an OCIO CLF, exported by relight itself."""
+    out = folder / "ocio"
+    subprocess.run(
+        [*cli_argv(Path("x"), Path("y"))[:1], "ocio", "export", "--from", SOURCE, "--to", TARGET,
+         "--space", "lin_rec709", "--name", "bench", "-o", str(out)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    return out / "bench.clf"
+
+
+def ocioconvert_argv(src: Path, dst: Path, clf: Path, ptype: str) -> list[str]:
+    return ["ocioconvert", "--bitdepth", ptype, "--lut", str(clf), str(src), str(dst)]
+
+
 def oiio_argv(src: Path, dst: Path, m) -> list[str]:
     values = ",".join(repr(float(v)) for v in m.T.ravel())  # --ccmatrix: row vectors, so M transposed
     return ["oiiotool", str(src), "--ccmatrix", values, "-o", str(dst)]
 
 
-def verify(paths: dict, folder: Path, m) -> list[str]:
+def tool_argv(tool: str, src: Path, dst: Path, frame: str, m, clf: Path) -> list[str]:
+    if tool == "relight":
+        return cli_argv(src, dst)
+    if tool == "oiiotool":
+        return oiio_argv(src, dst, m)
+    return ocioconvert_argv(src, dst, clf, frame.split()[0])
+
+
+def verify(paths: dict, folder: Path, m, clf: Path) -> list[str]:
+    """Every tool's output agrees with relight's to one ulp of the pixel type; pixel type and compression."""
     import numpy as np
     import OpenImageIO as oiio
 
     notes = []
-    for comp, src in paths.items():
-        a, b = folder / f"check_relight_{comp}.exr", folder / f"check_oiio_{comp}.exr"
-        run_child(cli_argv(src, a))
-        run_child(oiio_argv(src, b, m))
+    for frame, src in paths.items():
+        ptype, comp = frame.split()
         got = {}
-        for name, path in (("relight", a), ("oiiotool", b)):
-            inp = oiio.ImageInput.open(str(path))
-            s = inp.spec()
-            got[name] = inp.read_image(0, 0, 0, 3, "float").reshape(H, W, 3)
-            fmt, c = str(s.format), s.getattribute("compression")
+        for tool in TOOLS:
+            out = folder / f"check_{tool}.exr"
+            run_child(tool_argv(tool, src, out, frame, m, clf))
+            inp = oiio.ImageInput.open(str(out))
+            spec = inp.spec()
+            got[tool] = inp.read_image(0, 0, 0, 3, "float").reshape(H, W, 3)
+            kept = str(spec.format) == ptype and spec.getattribute("compression") == comp
             inp.close()
-            if fmt != "half" or c != comp:
-                raise SystemExit(f"{name} wrote {fmt} {c} for a half {comp} input")
-        ra, rb = got["relight"], got["oiiotool"]
-        tol = np.maximum(np.abs(rb), 2**-14) * 2**-10  # one half ulp (relative 2^-10; subnormal floor)
-        bad = np.abs(ra - rb) > tol
-        if bad.any():
-            raise SystemExit(f"{comp}: relight and oiiotool differ by more than one half ulp at {bad.sum()} values")
-        same = float(np.mean(ra == rb))
-        notes.append(f"{comp}: outputs agree within one half ulp everywhere; bit-identical values {same:.2%}")
-        a.unlink()
-        b.unlink()
+            out.unlink()
+            if not kept:
+                notes.append(f"{frame}: {tool} wrote {spec.format} {spec.getattribute('compression')}")
+        # half: one ulp of the value; float: float32 rounding of a 3-term sum, 4 ulps of the pixel's largest
+        # channel (the tools sum in different orders, and near-zero results come from cancellation)
+        ref = got["relight"]
+        scale = np.abs(ref) if ptype == "half" else np.abs(ref).max(axis=-1, keepdims=True)
+        tol = np.maximum(scale, 2**-14) * (2**-10 if ptype == "half" else 2**-21)
+        for tool in TOOLS[1:]:
+            bad = int((np.abs(ref - got[tool]) > tol).sum())
+            if bad:
+                raise SystemExit(f"{frame}: relight and {tool} differ by more than the tolerance at {bad} values")
+        what = "one half ulp" if ptype == "half" else "4 float ulps of each pixel's largest channel"
+        notes.append(f"{frame}: every tool agrees with relight to {what}")
     return notes
 
 
@@ -184,6 +219,7 @@ def main() -> int:
     try:
         paths = make_frame(folder)
         m = relight_matrix()
+        clf = export_clf(folder)
         decoded = W * H * 3 * 4
         oiio_version = subprocess.run(["oiiotool", "--version"], capture_output=True, text=True).stdout.strip()
         print(
@@ -193,7 +229,7 @@ def main() -> int:
             f"exr_threads {oiio.get_int_attribute('exr_threads')}"
         )
         print(
-            f"Frame: {W}x{H} half RGB; sizes "
+            f"Frames: {W}x{H} RGB; sizes "
             + ", ".join(f"{c} {p.stat().st_size / 2**20:.1f} MiB" for c, p in paths.items())
         )
         git = subprocess.run(
@@ -201,32 +237,27 @@ def main() -> int:
         )
         print(f"relight: {shutil.which('relight')} (git {git.stdout.strip() or 'unknown'})")
         print("Matrix (column vectors):", np.array2string(m, precision=6, separator=", ").replace("\n", ""))
-        for note in verify(paths, folder, m):
+        for note in verify(paths, folder, m, clf):
             print("check:", note)
 
         base_wall, base_rss, _ = run_child([sys.executable, "-c", "import numpy, OpenImageIO, relight.cli"])
-        _, help_rss, _ = run_child([*cli_argv(paths["none"], folder / "x.exr")[:1], "--help"])
+        _, help_rss, _ = run_child([*cli_argv(Path("x"), Path("y"))[:1], "--help"])
 
         fixed = {code: ([], []) for code in FIXED_CHILDREN}
-        runs = {c: {"relight": [], "oiiotool": [], "phases": []} for c in COMPRESSIONS}
-        rss = {c: {"relight": [], "oiiotool": []} for c in COMPRESSIONS}
+        runs = {f: {**{t: [] for t in TOOLS}, "phases": []} for f in FRAMES}
+        rss = {f: {t: [] for t in TOOLS} for f in FRAMES}
         for rep in range(args.repeats):
-            for comp in COMPRESSIONS:
-                src = paths[comp]
-                order = ("relight", "oiiotool") if (rep % 2 == 0) else ("oiiotool", "relight")
+            for frame in FRAMES:
+                src = paths[frame]
+                order = TOOLS if rep % 2 == 0 else TOOLS[::-1]
                 for tool in order:
-                    argv = (
-                        cli_argv(src, folder / f"out_relight_{comp}.exr")
-                        if tool == "relight"
-                        else oiio_argv(src, folder / f"out_oiio_{comp}.exr", m)
-                    )
-                    wall, peak, _ = run_child(argv)
-                    runs[comp][tool].append(wall)
-                    rss[comp][tool].append(peak)
+                    wall, peak, _ = run_child(tool_argv(tool, src, folder / f"out_{tool}.exr", frame, m, clf))
+                    runs[frame][tool].append(wall)
+                    rss[frame][tool].append(peak)
                 _, _, out = run_child(
-                    [sys.executable, "-c", PHASE_CHILD, str(src), str(folder / f"out_phase_{comp}.exr"), SOURCE, TARGET]
+                    [sys.executable, "-c", PHASE_CHILD, str(src), str(folder / "out_phase.exr"), SOURCE, TARGET]
                 )
-                runs[comp]["phases"].append(json.loads(out))
+                runs[frame]["phases"].append(json.loads(out))
             for code in FIXED_CHILDREN:
                 wall, peak, _ = run_child([sys.executable, "-c", code])
                 fixed[code][0].append(wall)
@@ -236,18 +267,17 @@ def main() -> int:
         print(f"Medians of {args.repeats} interleaved rounds (s):")
         print()
         print(
-            "| compression | relight apply (CLI) | oiiotool --ccmatrix | ratio oiiotool / relight "
-            "| peak RSS relight (× decoded) | peak RSS oiiotool |"
+            "| frame | relight apply (CLI) | oiiotool --ccmatrix | ocioconvert --lut (CLF) "
+            "| oiiotool / relight | ocioconvert / relight | peak RSS relight (× decoded) | oiiotool | ocioconvert |"
         )
-        print("|---|---:|---:|---:|---:|---:|")
-        for comp in COMPRESSIONS:
-            r, o = median(runs[comp]["relight"]), median(runs[comp]["oiiotool"])
-            ratios = [b / a for a, b in zip(runs[comp]["relight"], runs[comp]["oiiotool"], strict=True)]
-            pr, po = max(rss[comp]["relight"]), max(rss[comp]["oiiotool"])
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for frame in FRAMES:
+            r, o, c = (median(runs[frame][t]) for t in TOOLS)
+            pr, po, pc = (max(rss[frame][t]) for t in TOOLS)
             print(
-                f"| {comp} | {r:.3f} | {o:.3f} | {o / r:.2f} (per-round median {median(ratios):.2f}) "
-                f"| {pr / 2**20:.0f} MiB ({pr / decoded:.2f}×; "
-                f"{(pr - base_rss) / decoded:.2f}× above imports) | {po / 2**20:.0f} MiB |"
+                f"| {frame} | {r:.3f} | {o:.3f} | {c:.3f} | {o / r:.2f} | {c / r:.2f} "
+                f"| {pr / 2**20:.0f} MiB ({pr / decoded:.2f}×; {(pr - base_rss) / decoded:.2f}× above imports) "
+                f"| {po / 2**20:.0f} MiB | {pc / 2**20:.0f} MiB |"
             )
         print()
         print(
@@ -268,13 +298,13 @@ def main() -> int:
             "phase child: a fresh process, medians, s):"
         )
         print()
-        keys = list(runs[COMPRESSIONS[0]]["phases"][0])
-        print("| compression | " + " | ".join(keys) + " | sum |")
+        keys = list(runs[FRAMES[0]]["phases"][0])
+        print("| frame | " + " | ".join(keys) + " | sum |")
         print("|---|" + "---:|" * (len(keys) + 1))
-        for comp in COMPRESSIONS:
-            ph = runs[comp]["phases"]
+        for frame in FRAMES:
+            ph = runs[frame]["phases"]
             meds = [median([p[k] for p in ph]) for k in keys]
-            print(f"| {comp} | " + " | ".join(f"{v:.3f}" for v in meds) + f" | {sum(meds):.3f} |")
+            print(f"| {frame} | " + " | ".join(f"{v:.3f}" for v in meds) + f" | {sum(meds):.3f} |")
     finally:
         if not args.workdir:
             shutil.rmtree(folder, ignore_errors=True)

@@ -102,15 +102,23 @@ def _matrix(config, src: str, dst: str) -> np.ndarray:
 
 def _exact_matrix(processor) -> np.ndarray | None:
     """The product of a processor's ops when every op is a matrix without offset, else None."""
-    import PyOpenColorIO as ocio
-
     m = np.eye(4)
     for t in processor.createGroupTransform():
-        if not isinstance(t, ocio.MatrixTransform) or any(t.getOffset()):
+        step = _matrix_op(t)
+        if step is None:
             return None
-        step = np.array(t.getMatrix(), dtype=np.float64).reshape(4, 4)
-        m = (np.linalg.inv(step) if t.getDirection() == ocio.TRANSFORM_DIR_INVERSE else step) @ m
+        m = step @ m
     return m[:3, :3].copy()
+
+
+def _matrix_op(t) -> np.ndarray | None:
+    """An op's 4x4 matrix (its direction applied) when it is a MatrixTransform without offset, else None."""
+    import PyOpenColorIO as ocio
+
+    if not isinstance(t, ocio.MatrixTransform) or any(t.getOffset()):
+        return None
+    step = np.array(t.getMatrix(), dtype=np.float64).reshape(4, 4)
+    return np.linalg.inv(step) if t.getDirection() == ocio.TRANSFORM_DIR_INVERSE else step
 
 
 def is_scene_linear(cs) -> bool:
@@ -124,25 +132,124 @@ def spaces(config=None) -> list[str]:
 
 
 def working_space(name: str, config=None) -> WorkingSpace:
-    """Resolve ``name`` (a colour space name or alias of the config) to a :class:`WorkingSpace`."""
+    """Resolve ``name`` (a colour space name or alias of the config) to a :class:`WorkingSpace`.
+
+    A space that is not scene-linear is refused, with the list of the linear ones; when it is a
+    per-channel curve over a linear gamut (:func:`linearisation`), the message also names the config's
+    scene-linear space of that gamut, to relight in with the encoded space as the input space.
+    """
     cfg = load_config(config)
     cs = cfg.getColorSpace(str(name))
     if cs is None or not is_scene_linear(cs):
         linear = ", ".join(spaces(cfg))
         what = "not a scene-linear colour space" if cs is not None else "unknown colour space"
-        raise ValueError(f"{what} {name!r}; working spaces of this config: {linear}")
+        hint = _linear_counterpart_hint(cfg, cs) if cs is not None else ""
+        raise ValueError(f"{what} {name!r}{hint}; working spaces of this config: {linear}")
     return WorkingSpace(cs.getName(), tuple(cs.getAliases()), _to_xyz_d65(cfg, cs.getName()), config_name(cfg))
+
+
+def _linear_counterpart_hint(cfg, cs) -> str:
+    """': a log curve over the primaries of <linear>; use ...' for a curve + matrix space, else ''."""
+    found = linearisation(cs.getName(), cfg)
+    if found is None:
+        return ""
+    counterpart = linear_counterpart(found[1], cfg)
+    if counterpart is None:
+        return ""
+    kind = f"{cs.getEncoding()} curve" if cs.getEncoding() else "per-channel curve"
+    return (
+        f": a {kind} over the primaries of {counterpart!r}; relight in that space with this one as the "
+        f"input: --space {counterpart!r} --input-space {cs.getName()!r} (space=, input_space= in Python)"
+    )
+
+
+def linear_counterpart(rgb_to_xyz: np.ndarray, config=None, atol: float = 1e-9) -> str | None:
+    """The first scene-linear space of the config whose RGB -> XYZ (D65) matrix is ``rgb_to_xyz``."""
+    cfg = load_config(config)
+    for name in spaces(cfg):
+        try:
+            m = _to_xyz_d65(cfg, name)
+        except ValueError:
+            continue
+        if np.allclose(m, rgb_to_xyz, rtol=0, atol=atol):
+            return name
+    return None
+
+
+def linearisation(name: str, config=None):
+    """``(curve_processor, rgb_to_xyz)`` for a colour space that is per-channel curves, then matrices.
+
+    The space's conversion to the scene reference is read op by op (``createGroupTransform``): a
+    leading run of per-channel curves (log, exponent, 1D LUT, range, CDL without saturation, ...)
+    followed by offset-free matrices. ``curve_processor`` is OCIO's CPU processor of the curves alone:
+    encoded values -> linear values in the space's own primaries. ``rgb_to_xyz`` is the float64 product
+    of the matrices, taken to D65 XYZ as the working spaces' are. ``None`` for any other chain (a 3D
+    LUT, matrices before curves, a clamp after them, no curve at all) and for display-referred or data
+    spaces.
+    """
+    import PyOpenColorIO as ocio
+
+    cfg = load_config(config)
+    cs = cfg.getColorSpace(str(name))
+    if cs is None or cs.isData() or cs.getReferenceSpaceType() != _scene_reference():
+        return None
+    dst, post = _xyz_route(cfg)
+    ops = list(cfg.getProcessor(cs.getName(), dst).createGroupTransform())
+    split = next((i for i, t in enumerate(ops) if isinstance(t, ocio.MatrixTransform)), len(ops))
+    curves, matrices = ops[:split], ops[split:]
+    if not curves or not all(_is_per_channel(t) for t in curves):
+        return None
+    m = np.eye(4)
+    for t in matrices:
+        step = _matrix_op(t)
+        if step is None:
+            return None
+        m = step @ m
+    group = ocio.GroupTransform()
+    for t in curves:
+        group.appendTransform(t)
+    return cfg.getProcessor(group).getDefaultCPUProcessor(), post @ m[:3, :3]
+
+
+def _is_per_channel(t) -> bool:
+    """Whether an op acts on each channel alone (a curve), with no cross-channel term."""
+    import PyOpenColorIO as ocio
+
+    curves = (
+        ocio.LogCameraTransform,
+        ocio.LogAffineTransform,
+        ocio.LogTransform,
+        ocio.ExponentTransform,
+        ocio.ExponentWithLinearTransform,
+        ocio.RangeTransform,
+    )
+    if isinstance(t, curves):
+        return True
+    if isinstance(t, ocio.Lut1DTransform):
+        return t.getHueAdjust() == ocio.HUE_NONE
+    if isinstance(t, ocio.CDLTransform):
+        return t.getSat() == 1.0
+    if isinstance(t, ocio.FixedFunctionTransform):
+        styles = ("FIXED_FUNCTION_LIN_TO_PQ", "FIXED_FUNCTION_LIN_TO_GAMMA_LOG", "FIXED_FUNCTION_LIN_TO_DOUBLE_LOG")
+        return t.getStyle() in {getattr(ocio.FixedFunctionStyle, s, None) for s in styles} - {None}
+    return False
 
 
 def _to_xyz_d65(cfg, name: str) -> np.ndarray:
     """RGB -> D65 XYZ: through the ``aces_interchange`` role (ACES2065-1, then Bradford to D65), else
     the ``cie_xyz_d65_interchange`` role when it is a scene-referred space."""
+    dst, post = _xyz_route(cfg)
+    return post @ _matrix(cfg, name, dst)
+
+
+def _xyz_route(cfg) -> tuple[str, np.ndarray]:
+    """The space to reach D65 XYZ through, and the matrix from it to D65 XYZ (see :func:`_to_xyz_d65`)."""
     interchange = cfg.getRoleColorSpace("aces_interchange")
     if interchange:
-        return AP0_TO_XYZ_D65 @ _matrix(cfg, name, interchange)
+        return interchange, AP0_TO_XYZ_D65
     xyz = cfg.getColorSpace(cfg.getRoleColorSpace("cie_xyz_d65_interchange") or "")
     if xyz is not None and xyz.getReferenceSpaceType() == _scene_reference():
-        return _matrix(cfg, name, xyz.getName())
+        return xyz.getName(), np.eye(3)
     raise ValueError(
         "the OCIO config defines neither an aces_interchange role nor a scene-referred "
         "cie_xyz_d65_interchange role to reach CIE XYZ from"

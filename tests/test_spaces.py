@@ -71,3 +71,109 @@ def test_a_config_without_aces_interchange_uses_a_scene_referred_xyz_role(tmp_pa
     np.testing.assert_allclose(working_space("rec709", config=path).rgb_to_xyz, m, atol=1e-15)
     with pytest.raises(ValueError, match=r"unknown colour space 'nope'; working spaces of this config: xyz, rec709"):
         working_space("nope", config=path)
+
+
+# Linearisation: an encoded space that is per-channel curves then matrices (issue 4, Import)
+
+CURVE_THEN_MATRIX = {
+    "ACEScct": "ACEScg",
+    "ARRI LogC3 (EI800)": "Linear ARRI Wide Gamut 3",
+    "ARRI LogC4": "Linear ARRI Wide Gamut 4",
+    "S-Log3 S-Gamut3": "Linear S-Gamut3",
+    "S-Log3 S-Gamut3.Cine": "Linear S-Gamut3.Cine",
+    "V-Log V-Gamut": "Linear V-Gamut",
+    "Log3G10 REDWideGamutRGB": "Linear REDWideGamutRGB",
+    "CanonLog3 CinemaGamut D55": "Linear CinemaGamut D55",
+    "Apple Log": "Linear Rec.2020",
+    "sRGB Encoded Rec.709 (sRGB)": "Linear Rec.709 (sRGB)",
+    "Gamma 2.2 Encoded AP1": "ACEScg",
+}
+
+
+def _apply(cpu, values):
+    import PyOpenColorIO as ocio
+
+    flat = np.ascontiguousarray(values, dtype=np.float32).copy()
+    cpu.apply(ocio.PackedImageDesc(flat, flat.shape[0], 1, 3))
+    return flat
+
+
+@pytest.mark.parametrize(("encoded", "linear"), sorted(CURVE_THEN_MATRIX.items()))
+def test_a_curve_then_matrix_chain_is_linearised(encoded, linear):
+    from relight.spaces import linear_counterpart, linearisation, load_config
+
+    cfg = load_config()
+    curve, matrix = linearisation(encoded, cfg)
+    assert matrix.dtype == np.float64
+    np.testing.assert_allclose(matrix, working_space(linear).rgb_to_xyz, rtol=0, atol=1e-9)
+    assert linear_counterpart(matrix, cfg) == linear
+    # a few hundred encoded values, channels apart, a little outside [0, 1]
+    rng = np.random.default_rng(4)
+    values = np.vstack([np.linspace(-0.05, 1.05, 300)[:, None].repeat(3, 1), rng.uniform(0, 1, (200, 3))])
+    full = _apply(cfg.getProcessor(encoded, linear).getDefaultCPUProcessor(), values)
+    np.testing.assert_allclose(_apply(curve, values), full, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "ACEScc",  # a clamp after the matrix
+        "ADX10",  # matrices before the curve
+        "sRGB - Display",  # display-referred
+        "Rec.2100-PQ - Display",
+        "Raw",  # data
+        "ACEScg",  # already linear: no curve
+        "no such space",
+    ],
+)
+def test_other_chains_are_not_linearised(name):
+    from relight.spaces import linearisation
+
+    assert linearisation(name) is None
+
+
+def test_a_space_with_a_3d_lut_is_not_linearised():
+    import PyOpenColorIO as ocio
+
+    from relight.spaces import BUILTIN_CONFIG, linearisation
+
+    cfg = ocio.Config.CreateFromBuiltinConfig(BUILTIN_CONFIG)  # a copy of its own, not the cached one
+    lut = ocio.Lut3DTransform(gridSize=2)
+    lut.setValue(1, 0, 0, 0.9, 0.1, 0.0)  # not the identity, so OCIO keeps it
+    to_ref = ocio.GroupTransform([ocio.LogCameraTransform([0.18] * 3, base=2), lut, ocio.MatrixTransform()])
+    cs = ocio.ColorSpace(ocio.REFERENCE_SPACE_SCENE, "log with a lut", encoding="log")
+    cs.setTransform(to_ref, ocio.COLORSPACE_DIR_TO_REFERENCE)
+    cfg.addColorSpace(cs)
+    assert linearisation("log with a lut", cfg) is None
+    with pytest.raises(ValueError, match="not a scene-linear") as err:
+        working_space("log with a lut", config=cfg)
+    assert "--input-space" not in str(err.value)
+
+
+def test_a_curve_then_matrix_space_is_refused_naming_its_linear_counterpart():
+    with pytest.raises(ValueError) as err:
+        working_space("ARRI LogC3 (EI800)")
+    message = str(err.value)
+    assert message.startswith("not a scene-linear colour space 'ARRI LogC3 (EI800)': a log curve over the primaries")
+    assert "--space 'Linear ARRI Wide Gamut 3' --input-space 'ARRI LogC3 (EI800)'" in message
+    assert message.endswith(", ".join(relight.spaces()))  # still lists the working spaces
+    with pytest.raises(ValueError, match=r"not a scene-linear colour space 'ACEScc'; working spaces"):
+        working_space("ACEScc")  # no curve + matrix chain: only the list
+
+
+def test_the_suggested_space_and_input_space_relight_the_linearised_pixels():
+    from relight.spaces import linearisation
+
+    encoded = np.random.default_rng(1).uniform(0.1, 0.8, (16, 3)).astype(np.float32)
+    plan = relight.plan_relight(
+        (0.4, 0.9, 1.0),
+        (1.0, 0.9, 0.1),
+        space="Linear ARRI Wide Gamut 3",
+        input_space="ARRI LogC3 (EI800)",
+        method="classical",
+    )
+    curve, _ = linearisation("ARRI LogC3 (EI800)")
+    out = plan.apply(encoded)
+    expected = _apply(curve, encoded) @ plan.plan.matrix.T  # relit in the linear gamut
+    # float32 log encode and decode around the relight: about 1e-5 relative
+    np.testing.assert_allclose(_apply(curve, out), expected, rtol=1e-4, atol=1e-6)

@@ -30,8 +30,9 @@ def point_to_polygon(x: np.ndarray, n: np.ndarray, polys: np.ndarray) -> np.ndar
     return np.maximum(-term.sum(axis=2) / (2 * np.pi), 0.0)  # CCW polygons seen from their front: negative sum
 
 
-def analytic(patches: Patches, k: int = 2, occluders: np.ndarray | None = None) -> np.ndarray:
-    """The (P, P) matrix F[i, j] with k x k points per patch for both the integral and visibility."""
+def analytic(patches: Patches, k: int = 2, occluders: np.ndarray | None = None, progress=None) -> np.ndarray:
+    """The (P, P) matrix F[i, j] with k x k points per patch for both the integral and visibility;
+    ``progress()`` is called after each (shooting) patch."""
     corners, normals = patches.corners, patches.normal
     centres = corners.mean(axis=1)
     occ = (
@@ -41,6 +42,8 @@ def analytic(patches: Patches, k: int = 2, occluders: np.ndarray | None = None) 
     P, S = pts.shape[:2]
     F = np.zeros((P, P))
     for i in range(P):
+        if progress is not None and i:
+            progress()
         x, n = pts[i], np.broadcast_to(normals[i], (S, 3))
         facing = ((centres - centres[i]) @ normals[i] > -1e-9) & (
             np.einsum("jk,jk->j", centres[i] - centres, normals) > 0
@@ -64,4 +67,6 @@ def analytic(patches: Patches, k: int = 2, occluders: np.ndarray | None = None) 
             vis = 1.0 - occluded(np.broadcast_to(x[:, None, None], d.shape), d, occ).mean(axis=2)
             f = f * vis
         F[i, js] = f.mean(axis=0)
+    if progress is not None and P:
+        progress()
     return F

@@ -25,8 +25,8 @@ def delta_form_factors(resolution: int) -> tuple[np.ndarray, np.ndarray]:
     return top, side
 
 
-def hemicube(patches: Patches, resolution: int = 128) -> np.ndarray:
-    """The (P, P) matrix F[i, j] seen from each patch centre."""
+def hemicube(patches: Patches, resolution: int = 128, progress=None) -> np.ndarray:
+    """The (P, P) matrix F[i, j] seen from each patch centre; ``progress()`` is called after each patch."""
     from ..render.context import context, program
 
     ctx = context()
@@ -58,6 +58,8 @@ def hemicube(patches: Patches, resolution: int = 128) -> np.ndarray:
             vao.render()
             ids = np.frombuffer(tex.read(), "f4").reshape(resolution, resolution)
             F[i] += np.bincount(np.rint(ids).astype(int).ravel(), weight.ravel(), minlength=P + 1)
+        if progress is not None:
+            progress()
     for obj in (vao, vbo, fbo, tex):
         obj.release()
     F = F[:, 1:]

@@ -29,9 +29,19 @@ def operators(rho: np.ndarray, method: str, K=None) -> np.ndarray:
 
 
 def progressive(
-    F: np.ndarray, E: np.ndarray, R: np.ndarray, area: np.ndarray, threshold: float = 1e-4, max_shots: int = 200_000
+    F: np.ndarray,
+    E: np.ndarray,
+    R: np.ndarray,
+    area: np.ndarray,
+    threshold: float = 1e-4,
+    max_shots: int = 200_000,
+    progress=None,
 ) -> Solution:
-    """Shoot until max_j |ΔB_j|₁ A_j <= threshold Σ_j |E_j|₁ A_j."""
+    """Shoot until max_j |ΔB_j|₁ A_j <= threshold Σ_j |E_j|₁ A_j.
+
+    ``progress(fraction)`` is told, every 16 shots, how far the largest unshot power has come from
+    the emitted power towards the threshold, on a log scale (0 at the start, 1 at convergence).
+    """
     diagonal = np.allclose(R, R * np.eye(R.shape[1]))
     r = np.einsum("pcc->pc", R) if diagonal else R
     B, unshot = E.astype(float).copy(), E.astype(float).copy()
@@ -42,12 +52,16 @@ def progressive(
         j = int(power.argmax())
         if power[j] <= threshold * emitted:
             break
+        if progress is not None and shots % 16 == 0 and 0 < threshold < 1:
+            progress(float(np.log(max(power[j] / emitted, threshold)) / np.log(threshold)))
         incident = F[:, j, None] * unshot[j]  # (P, m): irradiance each patch receives from j
         dB = r * incident if diagonal else np.einsum("pcd,pd->pc", r, incident)
         B += dB
         unshot += dB
         unshot[j] = 0.0
         shots += 1
+    if progress is not None:
+        progress(1.0)
     return Solution(B, unshot, shots)
 
 

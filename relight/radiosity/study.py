@@ -32,7 +32,10 @@ class Setup:
         threshold=1e-4,
         space="lin_rec709",
         log=None,
+        bar=None,
     ):
+        """``log(message)`` gets a line per phase; ``bar(total, label)``, if given, makes the progress
+        bar of the form factors (an object with ``advance()`` and ``finish()``, e.g. relight.progress.Bar)."""
         log = log or (lambda msg: None)
         self.scene = load_scene(name)
         self.light = light or self.scene.default_light
@@ -40,9 +43,14 @@ class Setup:
         t = time.perf_counter()
         self.patches = geometry.refine(self.scene, size, tol=tol, levels=levels)
         log(f"{name}: {len(self.patches)} patches (mesh {size:g}, refine tol {tol:g})")
-        self.F = (
-            hemicube.hemicube(self.patches, resolution) if method == "hemicube" else formfactors.analytic(self.patches)
-        )
+        b = bar(len(self.patches), f"form factors ({method})") if bar else None
+        step = b.advance if b else None
+        if method == "hemicube":
+            self.F = hemicube.hemicube(self.patches, resolution, progress=step)
+        else:
+            self.F = formfactors.analytic(self.patches, progress=step)
+        if b:
+            b.finish()
         self.ff_seconds = time.perf_counter() - t
         log(f"form factors ({method}) in {self.ff_seconds:.1f} s")
         self.threshold, self.cm = threshold, spectra.colorimetry(space)
@@ -54,15 +62,19 @@ class Setup:
         self.E_rgb = self.emission[:, None] * self.cm.rgb(self.spd)
         self.mask = (self.emission == 0) & np.array([q.visible for q in self.patches.quads])
 
-    def rgb(self, method: str, K=None) -> tuple[np.ndarray, solve.Solution]:
-        sol = solve.progressive(self.F, self.E_rgb, solve.operators(self.rho_rgb, method, K), self.area, self.threshold)
+    def rgb(self, method: str, K=None, progress=None) -> tuple[np.ndarray, solve.Solution]:
+        """``progress(fraction)``: see :func:`solve.progressive`."""
+        R = solve.operators(self.rho_rgb, method, K)
+        sol = solve.progressive(self.F, self.E_rgb, R, self.area, self.threshold, progress=progress)
         return sol.B, sol
 
-    def spectral(self, n_or_edges=76) -> tuple[np.ndarray, solve.Solution]:
+    def spectral(self, n_or_edges=76, progress=None) -> tuple[np.ndarray, solve.Solution]:
+        """All n bands in one solve (B is (P, n)); ``progress(fraction)``: see :func:`solve.progressive`."""
         b = spectra.bands(n_or_edges, self.cm)
         E = self.emission[:, None] * (b.average @ self.spd)[None]
         rho = self.rho_spectral @ b.average.T
-        sol = solve.progressive(self.F, E, solve.operators(rho, "spectral"), self.area, self.threshold)
+        R = solve.operators(rho, "spectral")
+        sol = solve.progressive(self.F, E, R, self.area, self.threshold, progress=progress)
         return sol.B @ b.weights, sol
 
     def delta_e(self, rgb, ref) -> np.ndarray:

@@ -7,6 +7,7 @@ bilinear | spectral | ΔE00 maps), and prints the ΔE00 statistics against the s
 from __future__ import annotations
 
 import argparse
+import time
 
 from ..cli import UsageError, rgb_triple
 
@@ -34,6 +35,20 @@ def _check_output(path: str, ext: str, overwrite: bool):
         raise UsageError(f"output folder does not exist: {folder}")
 
 
+def _log(args):
+    """Phase lines on stderr, none with --quiet."""
+    from . import sheet
+
+    return (lambda message: None) if args.quiet else sheet.progress
+
+
+def _bar(args):
+    """A progress bar factory ``bar(total, label)`` (None: a fraction) on stderr, silent with --quiet."""
+    from ..progress import Bar
+
+    return lambda total, label, unit="": Bar(total, label, quiet=args.quiet, unit=unit)
+
+
 def _print_stats(stats: dict):
     for name, s in stats.items():
         print(f"{name:>10s} vs spectral: dE00 mean {s['mean']:.3f}  p95 {s['p95']:.3f}  max {s['max']:.3f}")
@@ -48,13 +63,25 @@ def cmd_render(args) -> int:
         _check_output(args.sheet, ".png", args.overwrite)
     K = _coefficients(args)
     sc = scene(args.scene)
-    sheet.progress(f"rendering {args.scene} under {args.light} light at {args.width}x{args.height}")
+    log = _log(args)
+    log(f"rendering {args.scene} under {args.light} light at {args.width}x{args.height}")
+    bar = _bar(args)(len(direct.METHODS), "render", "methods")
+    t = time.perf_counter()
     try:
         out = direct.render(
-            sc, args.light, K=K, size=(args.width, args.height), n_bands=args.bands, light_samples=args.light_samples
+            sc,
+            args.light,
+            K=K,
+            size=(args.width, args.height),
+            n_bands=args.bands,
+            light_samples=args.light_samples,
+            progress=bar.advance,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    finally:
+        bar.finish()
+    log(f"rendered {', '.join(direct.METHODS)} ({args.bands} bands) in {time.perf_counter() - t:.1f} s")
     images = {m: out[m]["rgb"] for m in direct.METHODS}
     ref = out["spectral"]
     mask = (ref["material"] >= 0) & (ref["emission"] == 0)
@@ -75,7 +102,7 @@ def cmd_render(args) -> int:
             overwrite=args.overwrite,
         )
     _print_stats(stats)
-    sheet.progress(f"wrote {args.output}")
+    log(f"wrote {args.output}")
     return 0
 
 
@@ -87,6 +114,7 @@ def cmd_radiosity(args) -> int:
     if args.sheet:
         _check_output(args.sheet, ".png", args.overwrite)
     K = _coefficients(args)
+    log, bar = _log(args), _bar(args)
     setup = study.Setup(
         args.scene,
         size=args.mesh,
@@ -94,14 +122,21 @@ def cmd_radiosity(args) -> int:
         light=args.light,
         threshold=args.threshold,
         method=args.form_factors,
-        log=sheet.progress,
+        log=log,
+        bar=bar,
     )
-    sheet.progress("solving: spectral reference")
-    ref, _ = setup.spectral(args.bands)
-    solutions = {}
-    for m in ("classical", "bilinear"):
-        sheet.progress(f"solving: {m}")
-        solutions[m] = setup.rgb(m, K)[0]
+
+    def solved(name, run):
+        b, t = bar(None, f"solving {name}"), time.perf_counter()
+        try:
+            B, sol = run(b.set)
+        finally:
+            b.finish()
+        log(f"solved {name}: {sol.shots} shots in {time.perf_counter() - t:.1f} s")
+        return B
+
+    ref = solved(f"spectral reference ({args.bands} bands)", lambda p: setup.spectral(args.bands, progress=p))
+    solutions = {m: solved(m, lambda p, m=m: setup.rgb(m, K, progress=p)) for m in ("classical", "bilinear")}
     stats = {m: setup.stats(setup.delta_e(B, ref)) for m, B in solutions.items()}
     solutions["spectral"] = ref
     images = {m: patch_image(setup, B, (args.width, args.height)) for m, B in solutions.items()}
@@ -122,7 +157,7 @@ def cmd_radiosity(args) -> int:
             overwrite=args.overwrite,
         )
     _print_stats(stats)
-    sheet.progress(f"wrote {args.output}")
+    log(f"wrote {args.output}")
     return 0
 
 
@@ -165,6 +200,7 @@ def _common(p, default_scene):
     p.add_argument("--sheet", help="also write the classical | bilinear | spectral | dE00 sheet to this PNG")
     p.add_argument("--width", type=int, default=400)
     p.add_argument("--height", type=int, default=400)
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress, only the statistics and errors")
 
 
 def add_parsers(subparsers) -> None:

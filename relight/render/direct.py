@@ -177,8 +177,16 @@ def render(
     size=(400, 400),
     n_bands=76,
     light_samples: int = 4,
+    progress=None,
 ) -> dict:
-    """Render ``scene`` under ``light`` with each method; returns {method: read() dict}."""
+    """Render ``scene`` under ``light`` with each method; returns {method: read() dict}.
+
+    ``progress()`` is called after each method (the spectral one is a single pass over all bands)."""
     r = DirectRenderer(scene, size, light_samples)
     inp = inputs(scene, light, n_bands)
-    return {m: r.render(m, inp, K) for m in methods} | {"inputs": inp}
+    out = {}
+    for m in methods:
+        out[m] = r.render(m, inp, K)
+        if progress is not None:
+            progress()
+    return out | {"inputs": inp}
