@@ -13,18 +13,22 @@ Nothing heavy is imported at module level: ``relight --help`` must stay instant.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import hashlib
+import json
 import os
 import sys
 import time
 import traceback
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .frames import SettingsError, Task
 from .progress import Progress
 
-__all__ = ["Planner", "Result", "Settings", "Summary", "relight_file", "run"]
+__all__ = ["Job", "Manifest", "Planner", "Result", "Settings", "Summary", "process_frame", "relight_file", "run"]
 
 
 # --- planning -----------------------------------------------------------------------------------
@@ -191,8 +195,10 @@ def probe(path: str, planner: Planner) -> None:
 # --- one file -----------------------------------------------------------------------------------
 
 
-def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False) -> None:
+def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False) -> Recipe:
     """Read ``task.source``, relight every colour group of every part, write ``task.output`` atomically.
+
+    Returns the recipe of the first colour part (what the manifest's parameter digest is made from).
 
     A single-part scanline EXR relit by one matrix is streamed band by band (:func:`relight.io.stream_image`);
     anything else is read whole, relit part by part, and written back.
@@ -220,7 +226,7 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
                 color_interop_id=recipe.interop,
                 attributes=recipe.attributes,
             )
-            return
+            return recipe
     image = read_image(task.source)
     space, reason = planner.space_of(image.parts[0].spec, image.format_name, task.source)
     first = None
@@ -233,6 +239,7 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
         for _, idx in groups:
             recipe.apply(part.pixels, idx)
     write_image(task.output, image, overwrite=overwrite, color_interop_id=first.interop, attributes=first.attributes)
+    return first
 
 
 @dataclass
@@ -244,6 +251,8 @@ class Result:
     seconds: float = 0.0
     warnings: tuple[str, ...] = ()
     skipped: bool = False
+    record: dict | None = None  # a frame done: its manifest line
+    done_before: bool = False  # skipped because the manifest has it done (else: because its output exists)
 
 
 def error_line(exc: BaseException, task: Task) -> str:
@@ -258,24 +267,268 @@ def error_line(exc: BaseException, task: Task) -> str:
     return f"{task.source}: {type(exc).__name__}: {text}"
 
 
-def _attempt(task: Task, planner: Planner, overwrite: bool, make_folders: bool, raise_settings: bool) -> Result:
+# --- the manifest -------------------------------------------------------------------------------
+
+MANIFEST_NAME = ".relight-manifest.jsonl"
+
+
+def _blake2b(path) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    buf = bytearray(1 << 20)
+    view = memoryview(buf)
+    with open(path, "rb", buffering=0) as f:
+        while n := f.readinto(buf):
+            h.update(view[:n])
+    return h.hexdigest()
+
+
+def file_checksum(path) -> dict:
+    """Size, mtime (ns) and a BLAKE2b-128 of the file's bytes."""
+    st = os.stat(path)
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "blake2b": _blake2b(path)}
+
+
+def same_file(path, recorded: dict | None) -> bool:
+    """Whether ``path`` still has the recorded checksum: the same size, and the same mtime or else the same hash
+    (a file touched but not changed is still the same)."""
+    if not recorded:
+        return False
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    if st.st_size != recorded.get("size"):
+        return False
+    if st.st_mtime_ns == recorded.get("mtime_ns"):
+        return True
+    return recorded.get("blake2b") is not None and _blake2b(path) == recorded["blake2b"]
+
+
+def params_digest(settings: Settings, recipe: Recipe | None) -> str:
+    """A digest of what the relight of one frame depends on: the settings and the planned relight (its matrix,
+    exactly, or the plan's description when it is not one matrix), and the output's colour metadata."""
+    what: dict = {"settings": dataclasses.asdict(settings)}
+    if recipe is not None:
+        if recipe.matrix is not None:
+            import numpy as np
+
+            what["matrix"] = [float(v).hex() for v in np.asarray(recipe.matrix, dtype=np.float64).ravel()]
+        else:
+            what["plan"] = recipe.description
+        what["interop"] = recipe.interop
+        what["attributes"] = recipe.attributes
+    text = json.dumps(what, sort_keys=True, default=str)
+    return hashlib.blake2b(text.encode(), digest_size=16).hexdigest()
+
+
+def recipe_for(path, planner: Planner) -> Recipe | None:
+    """The recipe :func:`relight_file` would use for ``path``'s first colour part, from its header."""
+    from .io import colour_channel_groups, read_header
+
+    format_name, specs = read_header(path)
+    space, reason = planner.space_of(specs[0], format_name, path)
+    for spec in specs:
+        if colour_channel_groups(spec):
+            return planner.recipe(space, reason, (spec.height, spec.width), path)
+    return None
+
+
+class Manifest:
+    """``.relight-manifest.jsonl`` in the output folder, append-only.
+
+    One line ``{"started": OUTPUT}`` per frame handed to a worker, and one line per frame done, appended
+    only once its output is renamed into place: its input (path and checksum), the parameters' digest, its
+    output (path relative to the manifest's folder, and checksum), the frame number and the seconds it
+    took. The last line for an output wins; a line torn by a kill is ignored. Only the process that runs
+    the batch writes it (each line with one ``write`` on an ``O_APPEND`` descriptor).
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.folder = self.path.parent
+        self.records: dict[str, dict] = {}
+        self.started: set[str] = set()
+        self._fd: int | None = None
+        try:
+            text = self.path.read_text(encoding="utf-8", errors="replace")
+        except FileNotFoundError:
+            text = ""
+        for line in text.splitlines():
+            try:
+                record = json.loads(line)
+            except ValueError:
+                continue  # torn by a kill mid-write
+            if not isinstance(record, dict):
+                continue
+            if isinstance(record.get("started"), str):
+                self.started.add(record["started"])
+            elif isinstance(record.get("output"), str):
+                self.records[record["output"]] = record
+
+    @classmethod
+    def for_tasks(cls, todo: list[Task]) -> Manifest:
+        return cls(os.path.join(os.path.dirname(os.path.abspath(todo[0].output)), MANIFEST_NAME))
+
+    def key(self, output) -> str:
+        return os.path.relpath(os.path.abspath(output), self.folder)
+
+    def record(self, output) -> dict | None:
+        return self.records.get(self.key(output))
+
+    def ours(self, output) -> bool:
+        """Whether this manifest's batches wrote, or started to write, ``output``."""
+        key = self.key(output)
+        return key in self.records or key in self.started
+
+    def is_done(self, task: Task, digest: str) -> bool:
+        record = self.record(task.output)
+        return (
+            record is not None
+            and record.get("params") == digest
+            and same_file(task.source, record.get("input_checksum"))
+            and same_file(task.output, record.get("output_checksum"))
+        )
+
+    def append(self, record: dict) -> None:
+        if self._fd is None:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
+            size = os.fstat(self._fd).st_size
+            if size and os.pread(self._fd, 1, size - 1) != b"\n":
+                os.write(self._fd, b"\n")  # after a torn line
+        os.write(self._fd, (json.dumps(record, sort_keys=True) + "\n").encode())
+        if "started" in record:
+            self.started.add(record["started"])
+        else:
+            self.records[record["output"]] = record
+
+    def start(self, task: Task) -> None:
+        self.append({"started": self.key(task.output)})
+
+    def done(self, result: Result) -> None:
+        record = dict(result.record, output=self.key(result.task.output))
+        self.append(record)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def resume(todo: list[Task], planner: Planner, manifest: Manifest) -> tuple[list[Task], list[Task], set[str]]:
+    """Split off the frames the manifest has done with these parameters, unchanged input and the output still
+    in place. Returns (to do, done, the outputs to do that this manifest's batches wrote or started: they may
+    be replaced without ``--overwrite``)."""
+    remaining, done = [], []
+    for task in todo:
+        record = manifest.record(task.output)
+        if record is not None and os.path.lexists(task.output):
+            try:
+                digest = params_digest(planner.settings, recipe_for(task.source, planner))
+            except SettingsError:
+                raise
+            except Exception:  # unreadable now: redo it (and report why)
+                digest = None
+            if digest is not None and manifest.is_done(task, digest):
+                done.append(task)
+                continue
+        remaining.append(task)
+    ours = {t.output for t in remaining if manifest.ours(t.output)}
+    return remaining, done, ours
+
+
+def remove_stale_temporaries(todo: list[Task]) -> list[str]:
+    """Delete the temporary files a killed run (kill -9) left beside these outputs (see relight.io._commit)."""
+    import re
+
+    by_folder: dict[str, set[str]] = {}
+    for t in todo:
+        folder, name = os.path.split(os.path.abspath(t.output))
+        by_folder.setdefault(folder, set()).add(name)
+    removed = []
+    for folder, names in by_folder.items():
+        try:
+            entries = os.listdir(folder)
+        except OSError:
+            continue
+        for entry in entries:
+            m = re.fullmatch(r"\.(.*)\.[0-9a-f]{8}\.tmp(\.[^.]*)?", entry)
+            if m and f"{m[1]}{m[2] or ''}" in names:
+                path = os.path.join(folder, entry)
+                try:
+                    os.unlink(path)
+                    removed.append(path)
+                except OSError:
+                    pass
+    return removed
+
+
+# --- one frame, under any executor ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Job:
+    """Everything one frame needs, picklable: what a pool's or a Dask worker gets."""
+
+    task: Task
+    settings: Settings
+    recipes: dict  # the parent's portable recipes, so that the worker plans nothing it already has
+    overwrite: bool = False
+    make_folders: bool = False
+    record: bool = False  # checksum the input and output for the manifest
+    threads: int | None = None  # numba and OpenImageIO threads for this worker (None: leave them)
+    in_process: bool = False  # a SettingsError stops the batch (raised) instead of failing the frame
+
+
+_WORKER: dict = {"planners": {}, "threads": None, "stopping": False, "in_frame": False}
+
+
+def _planner(job: Job) -> Planner:
+    planners = _WORKER["planners"]
+    planner = planners.get(job.settings)
+    if planner is None:
+        if len(planners) > 8:
+            planners.clear()
+        planner = planners[job.settings] = Planner(job.settings, job.recipes)
+    return planner
+
+
+def process_frame(job: Job, planner: Planner | None = None) -> Result:
+    """Relight one frame; the one function every executor runs (in process, in a pool's worker, on Dask).
+
+    Failures come back as a failed :class:`Result` (a :class:`SettingsError` is raised when ``job.in_process``).
+    """
+    task = job.task
+    if _WORKER["stopping"]:
+        return Result(task, False, f"{task.source}: not run (interrupted)")
+    if job.threads and _WORKER["threads"] != job.threads:
+        set_threads(job.threads)
+    planner = planner or _planner(job)
     start = time.perf_counter()
     known = len(planner.created)
+    _WORKER["in_frame"] = True
     try:
-        relight_file(task, planner, overwrite=overwrite, make_folders=make_folders)
+        recipe = relight_file(task, planner, overwrite=job.overwrite, make_folders=job.make_folders)
+        record = None
+        if job.record:
+            record = {
+                "frame": task.frame,
+                "input": os.path.abspath(task.source),
+                "input_checksum": file_checksum(task.source),
+                "params": params_digest(job.settings, recipe),
+                "output_checksum": file_checksum(task.output),
+                "seconds": round(time.perf_counter() - start, 4),
+            }
     except SettingsError:
-        if raise_settings:
+        if job.in_process:
             raise
         return Result(task, False, error_line(sys.exc_info()[1], task), traceback.format_exc())
     except Exception as exc:
         return Result(task, False, error_line(exc, task), traceback.format_exc(), time.perf_counter() - start)
+    finally:
+        _WORKER["in_frame"] = False
     warnings = tuple(w for _, r in planner.created[known:] for w in r.warnings)
-    return Result(task, True, seconds=time.perf_counter() - start, warnings=warnings)
-
-
-# --- worker processes ---------------------------------------------------------------------------
-
-_WORKER: dict = {}
+    return Result(task, True, seconds=time.perf_counter() - start, warnings=warnings, record=record)
 
 
 def cores() -> int:
@@ -285,11 +538,14 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
-def _init_worker(threads: int, settings: Settings, recipes: dict) -> None:
-    """Give this worker its share of the cores, before numba or OpenImageIO start their thread pools."""
-    os.environ["NUMBA_NUM_THREADS"] = str(threads)
-    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[name] = str(threads)
+def thread_environment(threads: int) -> dict:
+    names = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    return dict.fromkeys(names, str(threads))
+
+
+def set_threads(threads: int) -> None:
+    """Give this process ``threads`` threads for numba and OpenImageIO (best before numba is loaded)."""
+    os.environ.update(thread_environment(threads))
     if "numba" in sys.modules:  # only if the start method copied a parent that had loaded it
         import numba
 
@@ -298,14 +554,83 @@ def _init_worker(threads: int, settings: Settings, recipes: dict) -> None:
 
     oiio.attribute("threads", threads)
     oiio.attribute("exr_threads", threads)
-    _WORKER["planner"] = Planner(settings, recipes)
+    _WORKER["threads"] = threads
 
 
-def _work(task: Task, overwrite: bool, make_folders: bool) -> Result:
-    return _attempt(task, _WORKER["planner"], overwrite, make_folders, raise_settings=False)
+def _stop_worker(signum, frame) -> None:
+    """SIGTERM or SIGINT in a pool's worker: abandon the frame in flight (its temporary file is removed as the
+    exception unwinds) and run no other."""
+    first = not _WORKER["stopping"]
+    _WORKER["stopping"] = True
+    if first and _WORKER["in_frame"]:
+        raise KeyboardInterrupt
+
+
+def _init_worker(threads: int) -> None:
+    import signal
+
+    signal.signal(signal.SIGTERM, _stop_worker)
+    signal.signal(signal.SIGINT, _stop_worker)
+    set_threads(threads)
+
+
+# --- executors ----------------------------------------------------------------------------------
+
+
+class SerialExecutor(Executor):
+    """Runs each call in this process when it is submitted (``--jobs 1``); exceptions other than
+    :class:`Exception` (an interrupt) propagate from :meth:`submit`."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as exc:
+            future.set_exception(exc)
+        return future
+
+
+class SchedulerError(RuntimeError):
+    """The Dask scheduler could not be started or reached."""
+
+
+def _dask_client(scheduler: str, jobs: int, threads: int):
+    try:
+        import distributed
+    except ImportError:
+        raise SettingsError(
+            f"--scheduler {scheduler} needs Dask distributed, which is not installed: pip install 'relight[dask]'"
+        ) from None
+    import logging
+
+    try:
+        if scheduler == "dask":
+            cluster = distributed.LocalCluster(
+                n_workers=jobs,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                scheduler_port=0,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+                env=thread_environment(threads),
+            )
+            return distributed.Client(cluster), cluster
+        return distributed.Client(scheduler, timeout="10s"), None
+    except (OSError, TimeoutError) as exc:
+        raise SchedulerError(f"--scheduler {scheduler}: {type(exc).__name__}: {exc}") from None
 
 
 # --- the batch ----------------------------------------------------------------------------------
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped the batch; ``summary`` says what was done."""
+
+    def __init__(self, signum: int, summary: Summary | None = None):
+        super().__init__(signum)
+        self.signum = signum
+        self.summary = summary
 
 
 @dataclass
@@ -314,7 +639,9 @@ class Summary:
     done: int = 0
     failed: int = 0
     skipped: int = 0
+    done_before: int = 0  # skipped: done by an earlier run (the manifest)
     not_run: int = 0
+    interrupted: bool = False
     seconds: float = 0.0
     results: list = field(default_factory=list)
 
@@ -324,15 +651,31 @@ class Summary:
             f"relight: {self.total} frame{'s' * (self.total != 1)}: {self.done} done, {self.failed} failed, "
             f"{self.skipped} skipped"
         )
+        if self.done_before:
+            text += f", {self.done_before} skipped (done)"
         if self.not_run:
-            text += f", {self.not_run} not run (--fail-fast)"
+            text += f", {self.not_run} not run ({'interrupted' if self.interrupted else '--fail-fast'})"
+        elif self.interrupted:
+            text += " (interrupted)"
         return f"{text} in {self.seconds:.2f} s ({rate:.2f} frames/s)"
 
 
-def check_outputs(todo: list[Task], *, overwrite: bool, skip_existing: bool, batch: bool):
+class BatchProgress(Progress):
+    """:class:`relight.progress.Progress`, saying why a frame was skipped."""
+
+    def update(self, result) -> None:
+        if result.ok and result.skipped and result.done_before and not self.bar and not self.quiet:
+            self.count += 1
+            self._write(f"relight: [{self.count}/{self.total}] skipped {result.task.output} (done)\n")
+            return
+        super().update(result)
+
+
+def check_outputs(todo: list[Task], *, overwrite: bool, skip_existing: bool, batch: bool, ours=frozenset()):
     """Split off the tasks whose output exists: skipped with ``skip_existing``, refused without
-    ``overwrite`` (before anything is written), kept otherwise."""
-    existing = [t for t in todo if os.path.lexists(t.output)]
+    ``overwrite`` (before anything is written), kept otherwise. Outputs in ``ours`` (the manifest's own,
+    unfinished or out of date) are always kept, to be replaced."""
+    existing = [t for t in todo if os.path.lexists(t.output) and t.output not in ours]
     if not existing or overwrite:
         return todo, []
     if skip_existing:
@@ -343,34 +686,69 @@ def check_outputs(todo: list[Task], *, overwrite: bool, skip_existing: bool, bat
     raise FileExistsError(f"{existing[0].output}: already exists{more}; pass --overwrite to replace it{hint}")
 
 
+@contextlib.contextmanager
+def _sigterm_interrupts():
+    """SIGTERM stops the batch the way Ctrl-C does (in the main thread; elsewhere nothing changes)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Interrupted(signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run(
     todo: list[Task],
     settings: Settings,
     *,
     jobs: int = 1,
+    scheduler: str | None = None,
     overwrite: bool = False,
     fail_fast: bool = False,
     make_folders: bool = False,
     skipped: list[Task] = (),
+    done: list[Task] = (),
+    manifest: Manifest | None = None,
+    replace=frozenset(),
+    planner: Planner | None = None,
     progress: Progress | None = None,
     debug: bool = False,
     verbose: bool = False,
 ) -> Summary:
     """Relight every task; failures are reported and the others go on (``fail_fast`` stops at the first).
 
-    A :class:`SettingsError` met while planning in this process stops the batch (it is raised).
+    ``jobs == 1`` and no ``scheduler``: in this process; ``jobs > 1``: a pool of processes; ``scheduler``
+    ``"dask"``: a local Dask cluster of ``jobs`` workers, else the address of a Dask scheduler. Every one runs
+    :func:`process_frame`. ``skipped`` (outputs that exist) and ``done`` (by the manifest) are counted
+    skipped. With a ``manifest``, each frame done is appended to it. ``replace``: outputs that may be
+    replaced without ``overwrite``.
+
+    A :class:`SettingsError` met while planning in this process stops the batch (it is raised). Ctrl-C or
+    SIGTERM raise :class:`Interrupted`, with the summary so far; the frames in flight are lost, not half-written.
     """
-    total = len(todo) + len(skipped)
+    total = len(todo) + len(skipped) + len(done)
     progress = progress or Progress(total, quiet=True, bar=False)
     summary = Summary(total)
     start = time.perf_counter()
-    planner = Planner(settings)
+    planner = planner or Planner(settings)
     reported: set[str] = set()
 
     def report(result: Result) -> None:
         summary.results.append(result)
         if result.skipped:
-            summary.skipped += 1
+            if result.done_before:
+                summary.done_before += 1
+            else:
+                summary.skipped += 1
         elif result.ok:
             summary.done += 1
         else:
@@ -388,71 +766,151 @@ def run(
             if verbose:
                 progress.message(recipe.description)
 
+    for task in done:
+        report(Result(task, True, skipped=True, done_before=True))
     for task in skipped:
         report(Result(task, True, skipped=True))
 
-    jobs = max(1, min(jobs, len(todo)))
-    if jobs == 1:
-        for k, task in enumerate(todo):
-            known = len(planner.created)
-            result = _attempt(task, planner, overwrite, make_folders, raise_settings=True)
-            planned_here(known)
-            report(result)
-            if not result.ok and fail_fast:
-                summary.not_run = len(todo) - k - 1
-                break
-    else:
-        _pool(todo, planner, jobs, overwrite, make_folders, fail_fast, report, planned_here, summary)
+    try:
+        with _sigterm_interrupts():
+            if todo:
+                _execute(todo, planner, jobs, scheduler, overwrite, make_folders, fail_fast, manifest, replace,
+                         report, planned_here, summary)  # fmt: skip
+    except KeyboardInterrupt as exc:
+        import signal
+
+        summary.interrupted = True
+        summary.not_run = total - len(summary.results)
+        summary.seconds = time.perf_counter() - start
+        signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+        raise Interrupted(signum, summary) from None
+    finally:
+        if manifest is not None:
+            manifest.close()
     summary.seconds = time.perf_counter() - start
     return summary
 
 
-def _pool(todo, planner, jobs, overwrite, make_folders, fail_fast, report, planned_here, summary) -> None:
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+def _execute(todo, planner, jobs, scheduler, overwrite, make_folders, fail_fast, manifest, replace, report,
+             planned_here, summary) -> None:  # fmt: skip
+    import functools
+    from collections import deque
+    from concurrent.futures import FIRST_COMPLETED, wait
 
-    # Plan here, from the first readable header, so that no worker has to (a worker meeting another
-    # colour space or size plans it itself, once).
-    for task in todo[:8]:
-        known = len(planner.created)
-        try:
-            probe(task.source, planner)
-        except SettingsError:
-            raise
-        except Exception:  # an unreadable file: its worker will say why
-            continue
-        planned_here(known)
-        if planner.recipes:
-            break
+    jobs = max(1, jobs if scheduler else min(jobs, len(todo)))
+    in_process = jobs == 1 and scheduler is None
+    if not in_process:
+        # Plan here, from the first readable header, so that no worker has to (a worker meeting another
+        # colour space or size plans it itself, once).
+        for task in todo[:8]:
+            known = len(planner.created)
+            try:
+                probe(task.source, planner)
+            except SettingsError:
+                raise
+            except Exception:  # an unreadable file: its worker will say why
+                continue
+            planned_here(known)
+            if planner.recipes:
+                break
     recipes = {key: r.portable() for key, r in planner.recipes.items() if r.portable() is not None}
     threads = max(1, cores() // jobs)
-    # spawn, not fork: the parent may have started OpenImageIO's or numba's threads, which fork would break
-    context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(
-        jobs, mp_context=context, initializer=_init_worker, initargs=(threads, planner.settings, recipes)
-    )
+    fn = process_frame
+    client = cluster = pool = None
+    if in_process:
+        executor = SerialExecutor()
+        fn = functools.partial(process_frame, planner=planner)
+        window = 1
+    elif scheduler is None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn, not fork: the parent may have started OpenImageIO's or numba's threads, which fork would break
+        pool = executor = ProcessPoolExecutor(
+            jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker, initargs=(threads,)
+        )
+        window = 2 * jobs
+    else:
+        client, cluster = _dask_client(scheduler, jobs, threads)
+        executor = client.get_executor(pure=False)
+        window = 2 * max(jobs, sum(client.nthreads().values()))
+        if cluster is None:
+            threads = None  # an existing cluster's workers keep their own settings
+
+    queue = deque(todo)
+    running: dict = {}
+    stopped = False
     try:
-        owner = {pool.submit(_work, task, overwrite, make_folders): task for task in todo}
-        pending = set(owner)
-        stop = False
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+        while queue or running:
+            while queue and len(running) < window:
+                task = queue.popleft()
+                job = Job(
+                    task,
+                    planner.settings,
+                    recipes,
+                    overwrite=overwrite or task.output in replace,
+                    make_folders=make_folders,
+                    record=manifest is not None,
+                    threads=None if in_process else threads,
+                    in_process=in_process,
+                )
+                if manifest is not None:
+                    manifest.start(task)
+                known = len(planner.created)
+                running[executor.submit(fn, job)] = task
+                if in_process:
+                    planned_here(known)
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in finished:
+                task = running.pop(future)
                 if future.cancelled():
                     continue
                 try:
                     result = future.result()
+                except SettingsError:
+                    raise
                 except Exception as exc:  # the worker died (killed, out of memory)
-                    task = owner[future]
                     result = Result(
                         task, False, f"{task.source}: the worker process failed: {type(exc).__name__}: {exc}"
                     )
+                if result.ok and result.record is not None and manifest is not None:
+                    manifest.done(result)
                 report(result)
-                if not result.ok and fail_fast and not stop:
-                    stop = True
-                    summary.not_run = sum(1 for f in pending if f.cancel())
-                    pending = {f for f in pending if not f.cancelled()}
+                if not result.ok and fail_fast and not stopped:
+                    stopped = True
+                    summary.not_run = len(queue) + sum(1 for f in running if f.cancel())
+                    queue.clear()
+                    running = {f: t for f, t in running.items() if not f.cancelled()}
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
+        for future in running:
+            future.cancel()
+        if pool is not None:
+            _stop_pool(pool)
         raise
-    pool.shutdown(wait=True)
+    finally:
+        if client is not None:
+            try:
+                executor.shutdown(wait=False)
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+            except Exception:
+                pass
+    if pool is not None:
+        pool.shutdown(wait=True)
+
+
+def _stop_pool(pool) -> None:
+    """Stop a process pool at once: its workers abandon the frames in flight (removing their temporary files)."""
+    import signal
+
+    processes = list(getattr(pool, "_processes", {}).values())
+    for p in processes:
+        with contextlib.suppress(OSError):
+            os.kill(p.pid, signal.SIGTERM)
+    pool.shutdown(wait=False, cancel_futures=True)
+    deadline = time.monotonic() + 10
+    for p in processes:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()

@@ -91,7 +91,6 @@ def cmd_apply(args) -> int:
     """Relight one file, several files into a folder, or a frame sequence; see relight/batch.py."""
     from . import batch, frames
     from .io import ImageError
-    from .progress import Progress
 
     if args.jobs < 0:
         raise UsageError(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
@@ -108,10 +107,15 @@ def cmd_apply(args) -> int:
         blend=args.blend,
         config=args.config,
     )
+    planner = batch.Planner(settings)
+    manifest, done, ours = None, [], set()
     try:
         todo, is_batch = frames.tasks(args.inputs, args.output, args.frames)
+        if is_batch and not args.no_manifest and any(t.frame is not None for t in todo):  # a frame sequence
+            manifest = batch.Manifest.for_tasks(todo)
+            todo, done, ours = batch.resume(todo, planner, manifest)
         todo, skipped = batch.check_outputs(
-            todo, overwrite=args.overwrite, skip_existing=args.skip_existing, batch=is_batch
+            todo, overwrite=args.overwrite, skip_existing=args.skip_existing, batch=is_batch, ours=ours
         )
     except (frames.SettingsError, FileExistsError) as exc:
         raise UsageError(str(exc)) from exc
@@ -120,7 +124,6 @@ def cmd_apply(args) -> int:
     if not is_batch:  # one file: its error is the command's error
         if not todo:
             return 0  # --skip-existing and the output exists
-        planner = batch.Planner(settings)
         try:
             batch.relight_file(todo[0], planner, overwrite=args.overwrite, make_folders=make_folders)
         except (frames.SettingsError, FileExistsError) as exc:
@@ -134,17 +137,24 @@ def cmd_apply(args) -> int:
                 print(f"relight: warning: {note}", file=sys.stderr)
         return 0
 
+    if manifest is not None:
+        batch.remove_stale_temporaries(todo)  # left by a run killed mid-write
     jobs = args.jobs or batch.cores()
-    progress = Progress(len(todo) + len(skipped), quiet=args.quiet)
+    progress = batch.BatchProgress(len(todo) + len(skipped) + len(done), quiet=args.quiet)
     try:
         summary = batch.run(
             todo,
             settings,
             jobs=jobs,
+            scheduler=args.scheduler,
             overwrite=args.overwrite,
             fail_fast=args.fail_fast,
             make_folders=make_folders,
             skipped=skipped,
+            done=done,
+            manifest=manifest,
+            replace=ours,
+            planner=planner,
             progress=progress,
             debug=args.debug,
             verbose=args.verbose,
@@ -152,6 +162,15 @@ def cmd_apply(args) -> int:
     except frames.SettingsError as exc:
         progress.clear()  # a progress line on the terminal; the error is one line of its own
         raise UsageError(str(exc)) from exc
+    except batch.SchedulerError as exc:
+        progress.clear()
+        raise Failure(str(exc)) from exc
+    except batch.Interrupted as exc:
+        import signal
+
+        progress.finish(exc.summary.line() if exc.summary else None)
+        print(f"relight: interrupted ({signal.Signals(exc.signum).name})", file=sys.stderr)
+        return 128 + exc.signum
     progress.finish(summary.line())
     return 1 if summary.failed else 0
 
@@ -260,6 +279,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--skip-existing", action="store_true", help="leave frames whose output exists (counted skipped)")
     p.add_argument("-j", "--jobs", type=int, default=1, help="frames relit in parallel processes (0: one per core)")
     p.add_argument("--fail-fast", action="store_true", help="stop a batch at the first failed frame")
+    p.add_argument(
+        "--scheduler",
+        metavar="dask|ADDRESS",
+        help="run the frames on Dask: 'dask' starts a local cluster of --jobs workers, tcp://HOST:8786 uses a "
+        "running scheduler (needs relight[dask])",
+    )
+    p.add_argument(
+        "--no-manifest",
+        action="store_true",
+        help="keep no .relight-manifest.jsonl in a batch's output folder (by default a rerun skips the "
+        "frames it has done with the same parameters and unchanged input)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress, only errors and the summary")
     p.add_argument("-v", "--verbose", action="store_true", help="say what was detected and planned")
     p.set_defaults(run=cmd_apply)

@@ -81,6 +81,11 @@ def run(*args, timeout=300):
     )
 
 
+def listdir(path):
+    """The folder's files, less the batch manifest (.relight-manifest.jsonl)."""
+    return [name for name in os.listdir(path) if name != batch.MANIFEST_NAME]
+
+
 def truncate(path):
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
@@ -116,7 +121,7 @@ def test_pattern_with_frames_and_output_pattern(shot, tmp_path, matrix, capsys):
         "--from", FROM, "--to", TO, capsys=capsys,
     )  # fmt: skip
     assert code == 0, err
-    assert sorted(os.listdir(out)) == [f"shot_relit.{f}.exr" for f in range(1001, 1006)]
+    assert sorted(listdir(out)) == [f"shot_relit.{f}.exr" for f in range(1001, 1006)]
     for f in range(1001, 1006):
         before, after = pixels(shot / f"shot.{f}.exr"), pixels(out / f"shot_relit.{f}.exr")
         np.testing.assert_allclose(after, expected(before, matrix), rtol=1e-5, atol=1e-6)
@@ -129,10 +134,10 @@ def test_printf_pattern_from_disk_and_every_other_frame(shot, tmp_path, capsys):
     code, err = main("apply", shot / "shot.%04d.exr", "--frames", "1001-1005x2", "-o", f"{tmp_path / 'o'}/",
                      "--from", FROM, "--to", TO, capsys=capsys)  # fmt: skip
     assert code == 0, err
-    assert sorted(os.listdir(tmp_path / "o")) == ["shot.1001.exr", "shot.1003.exr", "shot.1005.exr"]
+    assert sorted(listdir(tmp_path / "o")) == ["shot.1001.exr", "shot.1003.exr", "shot.1005.exr"]
     code, err = main("apply", shot / "shot.####.exr", "-o", f"{tmp_path / 'all'}/", "--from", FROM, "--to", TO,
                      capsys=capsys)  # fmt: skip
-    assert code == 0 and len(os.listdir(tmp_path / "all")) == 5 and "5 done" in err[-1]
+    assert code == 0 and len(listdir(tmp_path / "all")) == 5 and "5 done" in err[-1]
 
 
 def test_several_inputs_to_a_folder(shot, tmp_path, matrix, capsys):
@@ -177,7 +182,7 @@ def test_a_corrupt_frame_is_reported_and_the_others_finish(shot, tmp_path, capsy
     errors = [line for line in err if line.startswith("relight: error:")]
     assert len(errors) == 1 and "shot.1003.exr" in errors[0]
     assert not any("Traceback" in line for line in err)
-    assert sorted(os.listdir(out)) == [f"r.{f}.exr" for f in (1001, 1002, 1004, 1005)]  # no partial, no temp
+    assert sorted(listdir(out)) == [f"r.{f}.exr" for f in (1001, 1002, 1004, 1005)]  # no partial, no temp
     assert "4 done, 1 failed, 0 skipped" in err[-1]
 
 
@@ -390,7 +395,7 @@ def test_a_failure_mid_write_leaves_no_output(shot, tmp_path, monkeypatch, capsy
                      "--from", FROM, "--to", TO, capsys=capsys)  # fmt: skip
     assert code == 1 and "2 done, 1 failed" in err[-1]
     assert any("r.1002.exr: No space left on device" in line for line in err)
-    assert sorted(os.listdir(out)) == ["r.1001.exr", "r.1003.exr"]  # no partial file, no temporary file
+    assert sorted(listdir(out)) == ["r.1001.exr", "r.1003.exr"]  # no partial file, no temporary file
     calls.clear()
     calls.append("skip")  # the next call fails: a single file
     code, err = main("apply", shot / "shot.1001.exr", "-o", tmp_path / "single.exr", "--from", FROM, "--to", TO,
