@@ -307,8 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
     from . import example, ocio_commands
     from .bench import commands as bench_commands
     from .render import commands as render_commands
+    from .server import commands as server_commands
 
-    for front in (example, ocio_commands, render_commands, bench_commands):
+    for front in (example, ocio_commands, render_commands, bench_commands, server_commands):
         front.add_parsers(sub)
 
     for command in sub.choices.values():  # --debug before or after the subcommand
