@@ -378,6 +378,24 @@ def test_pool_recovers_after_a_worker_is_killed(server, rgbaz):
     assert server.private_files() == []
 
 
+def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(tmp_path):
+    # a 2 MP frame through the per-pixel Smits relight takes seconds on 2 cores (the first call also
+    # compiles its kernel); the limit is a fraction of that
+    rng = np.random.default_rng(9)
+    big = write_exr(tmp_path / "big.exr", rng.uniform(0, 1, (1080, 1920, 3)).astype(np.float32), "RGB", ["half"] * 3)
+    s = Server(tmp_path / "tmp", "--jobs", "1", "--timeout-s", "0.5")
+    try:
+        started = time.monotonic()
+        response = s.post("/v1/relight?from=D65&to=A&method=spectral:smits1999", big.read_bytes())
+        assert time.monotonic() - started < 30
+        assert_problem(response, 503)
+        health = json.loads(s.get("/healthz")[2])
+        assert health["workers"] == 1
+        assert s.private_files() == []
+    finally:
+        s.stop()
+
+
 def test_unknown_route_is_a_problem(server):
     assert_problem(server.get("/nope"), 404)
     assert_problem(server.get("/v1/relight"), 405)

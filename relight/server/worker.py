@@ -280,23 +280,24 @@ class _Worker:
             if not self.alive():
                 raise WorkerDied(f"the worker process exited (code {self.process.exitcode}) before it was ready")
             raise TimeoutError
+        # TimeoutError is an OSError: it is raised outside the blocks that turn OSError into a dead worker
         try:
             self.conn.send(message)
-            if not self.conn.poll(max(0.0, deadline - time.monotonic())):
-                raise TimeoutError
-            ack = self.conn.recv()
-        except (EOFError, OSError, BrokenPipeError):
+            ack = self.conn.recv() if self.conn.poll(max(0.0, deadline - time.monotonic())) else None
+        except (EOFError, OSError):
             self.process.join(1)
             raise WorkerGone(f"the worker process had exited (code {self.process.exitcode})") from None
+        if ack is None:
+            raise TimeoutError
+        if ack[0] != "started":
+            raise WorkerDied(f"the worker answered {ack[0]!r} instead of taking the job")
         try:
-            if ack[0] != "started":
-                raise WorkerDied(f"the worker answered {ack[0]!r} instead of taking the job")
-            if not self.conn.poll(max(0.0, deadline - time.monotonic())):
-                raise TimeoutError
-            reply = self.conn.recv()
-        except (EOFError, OSError, BrokenPipeError):
+            reply = self.conn.recv() if self.conn.poll(max(0.0, deadline - time.monotonic())) else None
+        except (EOFError, OSError):
             self.process.join(1)
             raise WorkerDied(f"the worker process died (exit code {self.process.exitcode})") from None
+        if reply is None:
+            raise TimeoutError
         self.jobs += 1
         return reply
 
