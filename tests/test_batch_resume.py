@@ -139,6 +139,17 @@ def test_30_frames_through_the_pool_and_dask_match_one_process(shot, tmp_path, h
     assert code == 0 and "0 done, 0 failed, 0 skipped, 30 skipped (done)" in err[-1]
 
 
+def test_an_existing_dask_scheduler_by_address(shot, tmp_path, capsys):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address=None, processes=True
+    ) as cluster:
+        code, err = apply(shot / "in", tmp_path / "out", "--scheduler", cluster.scheduler_address, capsys=capsys)
+    assert code == 0, err
+    assert "30 done, 0 failed" in err[-1]
+    same_as_reference(shot, tmp_path / "out")
+
+
 def test_no_dask_is_one_line(shot, tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed raises ImportError
     code, err = apply(shot / "in", tmp_path / "out", "--scheduler", "dask", capsys=capsys)
