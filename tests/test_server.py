@@ -396,6 +396,37 @@ def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(tmp_path):
         s.stop()
 
 
+def test_a_worker_that_dies_mid_job_is_a_422_and_is_replaced(tmp_path):
+    # what a decoder crash (or the OOM killer) does: the worker vanishes while it works on the file
+    psutil = pytest.importorskip("psutil")
+    import threading
+
+    rng = np.random.default_rng(3)
+    big = write_exr(tmp_path / "big.exr", rng.uniform(0, 1, (1080, 1920, 3)).astype(np.float32), "RGB", ["half"] * 3)
+    s = Server(tmp_path / "tmp", "--jobs", "1", "--timeout-s", "60")
+    try:
+        (worker,) = [p for p in psutil.Process(s.proc.pid).children() if "spawn_main" in " ".join(p.cmdline())]
+        result = {}
+        job = threading.Thread(
+            target=lambda: result.update(
+                r=s.post("/v1/relight?from=D65&to=A&method=spectral:smits1999", big.read_bytes())
+            )
+        )
+        job.start()
+        deadline = time.monotonic() + 20
+        while worker.cpu_percent(interval=0.05) < 50:  # busy with the job
+            assert time.monotonic() < deadline
+        worker.kill()
+        job.join(60)
+        assert_problem(result["r"], 422, "crashed its worker")
+        health = json.loads(s.get("/healthz")[2])
+        assert health["worker_restarts"] >= 1 and health["workers"] == 1
+        assert s.post("/v1/relight?from=D65&to=A", big.read_bytes())[0] == 200
+        assert s.private_files() == []
+    finally:
+        s.stop()
+
+
 def test_unknown_route_is_a_problem(server):
     assert_problem(server.get("/nope"), 404)
     assert_problem(server.get("/v1/relight"), 405)
