@@ -11,8 +11,17 @@ import pytest
 
 from relight import io as rio
 
-SAMPLES = Path("/work/shared/data/openexr-images")
+def _samples() -> Path:
+    """The OpenEXR sample images of shared/data, which lies beside the checkout (as CI lays it out)."""
+    for root in (Path(__file__).resolve().parents[2] / "shared", Path("/work/shared")):
+        if (root / "data" / "openexr-images").is_dir():
+            return root / "data" / "openexr-images"
+    raise RuntimeError("shared/data/openexr-images is missing: it must lie beside the checkout")
+
+
+SAMPLES = _samples()
 SAMPLE_FILES = sorted(SAMPLES.glob("*.exr"))
+assert len(SAMPLE_FILES) == 5, SAMPLE_FILES
 # Attributes OpenImageIO's writer adds or cannot write (EXR preview images).
 WRITER_NOISE = {"DateTime", "thumbnail_width", "thumbnail_height", "thumbnail_nchannels"}
 needs_samples = pytest.mark.skipif(not SAMPLE_FILES, reason="sample EXRs not present")
@@ -640,7 +649,4 @@ def test_only_single_scanline_parts_stream(tmp_path):
     _scanline_exr(tmp_path / "t.exr", tiled=True)
     assert not rio.streamable(*rio.read_header(tmp_path / "t.exr"))
     for sample in ("ScanLines_Carrots.exr", "Chromaticities_Rec709.exr"):
-        path = Path("/work/shared/data/openexr-images") / sample
-        if not path.exists():
-            path = Path(__file__).resolve().parents[2] / "shared" / "data" / "openexr-images" / sample
-        assert rio.streamable(*rio.read_header(path))
+        assert rio.streamable(*rio.read_header(SAMPLES / sample))
