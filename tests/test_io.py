@@ -11,6 +11,7 @@ import pytest
 
 from relight import io as rio
 
+
 def _samples() -> Path:
     """The OpenEXR sample images of shared/data, which lies beside the checkout (as CI lays it out)."""
     for root in (Path(__file__).resolve().parents[2] / "shared", Path("/work/shared")):
