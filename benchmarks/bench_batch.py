@@ -1,4 +1,4 @@
-"""Frames/s of `relight apply` over a 2K EXR sequence: in process, the local process pool, a Dask LocalCluster.
+"""Frames/s of `relight apply` over a 2K EXR sequence: in process, the local pool (relight.pool), Dask.
 
     python benchmarks/bench_batch.py [--frames 40] [--width 2048 --height 1080] [--folder /tmp/bench_batch]
 
@@ -42,37 +42,38 @@ def make_sequence(folder, frames, width, height):
 
 
 def one_frame_seconds(pattern, out, settings, repeat=5):
-    from relight import batch, frames
+    from relight import frames, pipeline
 
     todo, _ = frames.tasks([pattern], out + "/", "1001")
-    planner = batch.Planner(settings)
+    planner = pipeline.Planner(settings)
     times = []
     for _ in range(repeat + 1):
         if os.path.exists(todo[0].output):
             os.unlink(todo[0].output)
         start = time.perf_counter()
-        batch.relight_file(todo[0], planner, make_folders=True)
+        pipeline.relight_file(todo[0], planner, make_folders=True)
         times.append(time.perf_counter() - start)
     return min(times[1:]), todo[0].source  # the first one compiles and plans
 
 
 def hash_seconds(path, repeat=5):
-    from relight import batch
+    from relight import manifest
 
     times = []
     for _ in range(repeat):
         start = time.perf_counter()
-        batch.file_checksum(path)
+        manifest.file_checksum(path)
         times.append(time.perf_counter() - start)
     return min(times)
 
 
 def run_batch(pattern, out, settings, jobs, scheduler, count):
     from relight import batch, frames
+    from relight.manifest import Manifest
 
     shutil.rmtree(out, ignore_errors=True)
     todo, _ = frames.tasks([pattern], out + "/", f"1001-{1000 + count}")
-    manifest = batch.Manifest.for_tasks(todo)
+    manifest = Manifest.for_tasks(todo)
     summary = batch.run(todo, settings, jobs=jobs, scheduler=scheduler, make_folders=True, manifest=manifest)
     assert summary.done == count, summary.line()
     return summary.seconds
@@ -87,9 +88,10 @@ def main():
     parser.add_argument("--no-dask", action="store_true")
     args = parser.parse_args()
 
-    from relight import batch
+    from relight.pool import cores
+    from relight.request import RelightRequest
 
-    settings = batch.Settings(source="D65", target="A")
+    settings = RelightRequest(source="D65", target="A")
     pattern = make_sequence(os.path.join(args.folder, "in"), args.frames, args.width, args.height)
     t1, first = one_frame_seconds(pattern, os.path.join(args.folder, "single"), settings)
     th = hash_seconds(first)
@@ -103,7 +105,7 @@ def main():
         per_frame = seconds * jobs / args.frames
         rows.append((name, jobs, seconds, args.frames / seconds, per_frame, per_frame - t1))
     machine = platform.processor() or platform.machine()
-    print(f"machine: {machine}, {batch.cores()} cores, Python {platform.python_version()}")
+    print(f"machine: {machine}, {cores()} cores, Python {platform.python_version()}")
     print(f"{args.frames} frames {args.width}x{args.height} half RGBA EXR (ZIP, {size:.1f} MiB each)")
     print(f"one frame in process: {1000 * t1:.1f} ms; the manifest's checksum (size, mtime, BLAKE2b) of one "
           f"input: {1000 * th:.1f} ms")  # fmt: skip

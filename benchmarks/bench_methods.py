@@ -12,7 +12,7 @@ measured in the same run (classical is one 3x3 matrix: the bound for any global 
 Accuracy: measured reflectances that spectral-fit was *not* fitted on (the CIE 1995 test colour samples
 TCS01-14 and the NIST CQS 9.0 samples VS1-15, 29 spectra from ``colour.quality.datasets``), lit by D65
 and relit to A, FL2, FL11 and HPS. Ground truth is the spectral colour of each reflectance under the new
-light with the project's normalisation (``relight.spectral.colours_under``: D65 white = (1, 1, 1), a white
+light with the project's normalisation (``relight.methods.spectral.colours_under``: D65 white = (1, 1, 1), a white
 reflector under a light = that light's RGB). Errors: RMS over the RGB values, and mean / max CIEDE2000
 with Lab relative to the new light's white. "spectral-fit (free)" is the same fit without the white
 constraint, for comparison.
@@ -28,10 +28,10 @@ import time
 import numpy as np
 
 import relight
-from relight import spectral
 from relight.bench.speed import best_of
 from relight.engine import plan_relight
 from relight.illuminants import resolve
+from relight.methods import spectral
 
 SPACE = "lin_rec709"
 CMFS = "CIE 1931 2 Degree Standard Observer"

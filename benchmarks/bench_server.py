@@ -3,9 +3,10 @@
     python benchmarks/bench_server.py                  # 2 rounds x 100 requests, 8 concurrent, 1-4 MP EXRs
     python benchmarks/bench_server.py --requests 40    # quicker
 
-Starts the server (``python -m relight.server``) on 127.0.0.1 on a free port, posts RGBA half EXR frames of
-1, 2, 3 and 4 megapixels, and prints p50/p99 latency per round, the count of each status (5xx must be 0),
-and the RSS of the server with its workers after each round (the second must not exceed the first by 10%).
+Starts the server (``python -m relight_server``, pip install ./server) on 127.0.0.1 on a free port, posts RGBA
+half EXR frames of 1, 2, 3 and 4 megapixels, and prints p50/p99 latency per round, the count of each status (5xx
+must be 0), and the RSS of the server with its workers after each round (the second must not exceed the first by
+10%).
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def main() -> int:
         port = s.getsockname()[1]
     tmp = Path(tempfile.mkdtemp(prefix="bench-server-"))
     bodies = [frame(tmp / f"f{i}.exr", w, h, i) for i, (w, h) in enumerate(SIZES)]
-    cmd = [sys.executable, "-m", "relight.server", "--port", str(port), "--log-level", "warning"]
+    cmd = [sys.executable, "-m", "relight_server", "--port", str(port), "--log-level", "warning"]
     cmd += ["--jobs", str(args.jobs), "--queue", str(args.concurrency)]
     server = subprocess.Popen(cmd, env={**os.environ, "TMPDIR": str(tmp)})
     base = f"http://127.0.0.1:{port}"

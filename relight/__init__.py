@@ -1,14 +1,10 @@
 """relight: colour reflection and relighting with the bilinear operators of Granier & Damez (2004).
 
 The public API is flat; the README shows it. ``import relight`` loads numpy only: OCIO, numba and
-colour-science are imported where a computation needs them.
+colour-science are imported where a computation needs them. It changes no global state (no environment
+variable, no warning filter); the ``relight`` command keeps colour-science's notes about optional
+packages out of its own output (see :func:`relight.cli.main`).
 """
-
-import os
-
-# colour-science warns at import about optional packages relight does not use (matplotlib for its
-# plots); a user who wants the warnings back sets the variable to False.
-os.environ.setdefault("COLOUR_SCIENCE__FILTER_USAGE_WARNINGS", "True")
 
 from .coefficients import Coefficients, coefficients
 from .engine import plan_relight, relight

@@ -280,6 +280,11 @@ def compute_coefficients(space, *, cmfs: str = DEFAULT_CMFS, white: str = "D65")
     return Coefficients(k, f"{space.name} ({cmfs_name}, white {white_name})", provenance)
 
 
+def is_preset(name) -> bool:
+    """Whether ``name`` is one of :data:`PRESETS` (matched ignoring case and punctuation)."""
+    return isinstance(name, str) and canonical_key(name) in {canonical_key(p) for p in PRESETS}
+
+
 def coefficients(space: str = "lin_rec709", *, cmfs: str = DEFAULT_CMFS, white: str = "D65", config=None):
     """Coefficients for a preset name or a working space of an OCIO config.
 
@@ -291,7 +296,7 @@ def coefficients(space: str = "lin_rec709", *, cmfs: str = DEFAULT_CMFS, white: 
     >>> round(K.coherence_residual, 9)
     0.0
     """
-    if isinstance(space, str) and canonical_key(space) in {canonical_key(p) for p in PRESETS}:
+    if is_preset(space):
         return next(f() for p, f in PRESETS.items() if canonical_key(p) == canonical_key(space))
     from .spaces import working_space  # not `from . import spaces`: relight.spaces is the function
 

@@ -13,9 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import methods as registry
-from .methods import fmt
+from .methods import Context, Plan, coefficients_for, fmt
+from .methods import get as get_method
 from .operators import DEFAULT_THRESHOLD, apply_matrix
+from .request import RelightRequest
 
 
 @dataclass(frozen=True, eq=False)
@@ -26,7 +27,7 @@ class RelightPlan:
     space: object  # WorkingSpace
     source: object  # Illuminant
     target: object  # Illuminant
-    plan: registry.Plan
+    plan: Plan
     to_working: np.ndarray | None = None  # input space -> working space, when both are linear
     from_working: np.ndarray | None = None
     input_space: str | None = None
@@ -126,16 +127,16 @@ def plan_relight(
     src, dst = resolve(source, ws, cmfs=cmfs), resolve(target, ws, cmfs=cmfs)
     if shape is not None:
         src, dst = (_fit_map(light, shape, resample_map) for light in (src, dst))
-    method_obj = registry.get(method)
+    method_obj = get_method(method)
     k = coefficients
     if isinstance(k, str):
         k = load_coefficients(k, cmfs=cmfs, config=cfg)
     if (coefficients is not None or alpha is not None or blend is not None) and method_obj.name != "bilinear":
         raise ValueError("coefficients, alpha and blend control the bilinear method only")
     if alpha is not None or blend is not None:
-        k = k if isinstance(k, Coefficients) else registry.coefficients_for(registry.Context(ws, cmfs=cmfs))
+        k = k if isinstance(k, Coefficients) else coefficients_for(Context(ws, cmfs=cmfs))
         k = k.with_transfer(alpha) if alpha is not None else k.blend(blend)
-    ctx = registry.Context(ws, coefficients=k, threshold=threshold, cmfs=cmfs, options=dict(method_options or {}))
+    ctx = Context(ws, coefficients=k, threshold=threshold, cmfs=cmfs, options=dict(method_options or {}))
     plan = method_obj.plan(src, dst, ctx)
 
     rp = dict(method=method_obj.name, space=ws, source=src, target=dst, plan=plan, config=cfg)
@@ -151,6 +152,24 @@ def plan_relight(
             else:
                 rp["encoded_input"] = True
     return RelightPlan(**rp)
+
+
+def plan_request(request: RelightRequest, *, input_space=None, shape=None, config=None, **options) -> RelightPlan:
+    """:func:`plan_relight` for a :class:`relight.request.RelightRequest`, for pixels in ``input_space``
+    (default: the request's); ``config``: an OCIO config already loaded, used instead of ``request.config``."""
+    return plan_relight(
+        request.source,
+        request.target,
+        space=request.space,
+        method=request.method,
+        input_space=input_space if input_space is not None else request.input_space,
+        coefficients=request.coefficients,
+        alpha=request.alpha,
+        blend=request.blend,
+        config=config if config is not None else request.config,
+        shape=shape,
+        **options,
+    )
 
 
 def _fit_map(light, shape, resample_map):
@@ -169,6 +188,12 @@ def relight(pixels, source, target, *, space="lin_rec709", method="bilinear", ou
     ``method`` (see :func:`relight.methods`), ``coefficients`` (a preset name or ``Coefficients``),
     ``alpha``/``blend`` (bilinear control), ``config``, ``cmfs``, ``threshold``, ``method_options``.
     """
+    fields = {name: options.pop(name) for name in REQUEST_OPTIONS if name in options}
+    request = RelightRequest(source, target, space=space, method=method, **fields)
     pixels = np.asarray(pixels)
     shape = pixels.shape[:2] if pixels.ndim == 3 else None
-    return plan_relight(source, target, space=space, method=method, shape=shape, **options).apply(pixels, out=out)
+    return plan_request(request, shape=shape, **options).apply(pixels, out=out)
+
+
+#: The options of :func:`relight` that belong to the request; the rest go to the engine (cmfs, threshold...).
+REQUEST_OPTIONS = ("input_space", "coefficients", "alpha", "blend", "config")

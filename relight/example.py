@@ -39,76 +39,61 @@ def example_file():
     return files("relight") / "data" / "examples" / EXAMPLE
 
 
-def _triple_text(rgb) -> str:
+def triple_text(rgb) -> str:
+    """``0.4,0.9,1``: an r,g,b triple as ``relight apply`` takes it."""
     return ",".join(f"{v:g}" for v in rgb)
 
 
-def add_parsers(subparsers) -> None:
-    """Register ``relight example`` on an argparse subparsers object."""
-    p = subparsers.add_parser(
-        "example",
-        help="relight the bundled HDR photograph from blue sky to yellow and write a comparison sheet",
-        description="Relight the bundled photograph (OpenEXR sample MtTamWest, BSD-3-Clause) from blue sky "
-        f"{_triple_text(SOURCE)} to yellow {_triple_text(TARGET)} (paper, section 7.2): writes DIR/{EXR_NAME} "
-        f"(as `relight apply` would) and DIR/{SHEET_NAME} (original | classical | bilinear | CAT16 | "
-        "ΔE00 bilinear vs classical).",
-    )
-    p.add_argument(
-        "-o", "--output", default=DEFAULT_DIR, metavar="DIR", help=f"output folder (default ./{DEFAULT_DIR})"
-    )
-    p.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
-    p.add_argument(
-        "--panel-width",
-        type=int,
-        default=None,
-        metavar="PX",
-        help="width of each sheet panel in pixels (default: the image's, 607)",
-    )
-    p.set_defaults(run=run)
+def run(output=DEFAULT_DIR, *, overwrite: bool = False, panel_width: int | None = None) -> dict:
+    """Relight the bundled photograph into ``output``/:data:`EXR_NAME` and write the comparison sheet
+    ``output``/:data:`SHEET_NAME`. Returns ``{"exr", "sheet"}`` (paths) and the sheet's ΔE00 statistics
+    (``mean``, ``p95``, ``max``).
 
-
-def run(args) -> int:
+    Raises :class:`relight.errors.UsageError` for a bad folder or panel width, and
+    :class:`~relight.errors.OutputExists` for an output there already (unless ``overwrite``).
+    """
     from importlib.resources import as_file
 
-    from .cli import Failure, UsageError
-    from .io import ImageError
+    from .errors import OutputExists, UsageError
 
-    out_dir = Path(args.output)
+    out_dir = Path(output)
     if out_dir.exists() and not out_dir.is_dir():
         raise UsageError(f"{out_dir}: not a folder")
-    panel_width = getattr(args, "panel_width", None)
     if panel_width is not None and not 16 <= panel_width <= 4096:
         raise UsageError(f"--panel-width must be between 16 and 4096 pixels, got {panel_width}")
     exr, sheet = out_dir / EXR_NAME, out_dir / SHEET_NAME
-    if not args.overwrite:
+    if not overwrite:
         for path in (exr, sheet):
             if path.exists():
-                raise UsageError(f"{path}: already exists; pass --overwrite to replace it")
+                raise OutputExists(f"{path}: already exists; pass --overwrite to replace it")
     out_dir.mkdir(parents=True, exist_ok=True)
-    try:
-        with as_file(example_file()) as src:
-            relight_file(src, exr, overwrite=args.overwrite)
-            stats = write_comparison(src, exr, sheet, panel_width=panel_width, overwrite=args.overwrite)
-    except FileExistsError as exc:  # appeared since the check above
-        raise UsageError(str(exc)) from None
-    except ImageError as exc:
-        raise Failure(str(exc)) from None
-    print(f"wrote {exr} (bilinear, {_triple_text(SOURCE)} -> {_triple_text(TARGET)}, {SPACE})")
-    print(
-        f"wrote {sheet}: original | classical | bilinear | CAT16 | dE00 bilinear vs classical "
-        f"(mean {stats['mean']:.1f}, 95th percentile {stats['p95']:.1f})"
-    )
-    return 0
+    with as_file(example_file()) as src:
+        relight_file(src, exr, overwrite=overwrite)
+        stats = write_comparison(src, exr, sheet, panel_width=panel_width, overwrite=overwrite)
+    return {"exr": exr, "sheet": sheet, **stats}
+
+
+def request():
+    """The relight of the example, as ``relight apply`` gets it: ``--from 0.4,0.9,1 --to 1,0.9,0.1
+    --space lin_rec709 --method bilinear``."""
+    from .request import RelightRequest
+
+    return RelightRequest(triple_text(SOURCE), triple_text(TARGET), space=SPACE, method="bilinear").checked()
 
 
 def relight_file(src, dst, *, overwrite: bool) -> None:
-    """``relight apply SRC -o DST --from 0.4,0.9,1.0 --to 1.0,0.9,0.1``, through the CLI's own code."""
-    from .cli import build_parser
+    """``relight apply SRC -o DST --from 0.4,0.9,1.0 --to 1.0,0.9,0.1``: the batch's one-file pipeline."""
+    import sys
 
-    argv = ["apply", str(src), "-o", str(dst), "--from", _triple_text(SOURCE), "--to", _triple_text(TARGET)]
-    argv += ["--space", SPACE, "--method", "bilinear"] + (["--overwrite"] if overwrite else [])
-    args = build_parser().parse_args(argv)
-    args.run(args)
+    from .batch import Planner
+    from .batch import relight_file as relight_one
+    from .frames import Task
+
+    planner = Planner(request())
+    relight_one(Task(0, str(src), str(dst)), planner, overwrite=overwrite)
+    for _, recipe in planner.created:
+        for note in recipe.warnings:
+            print(f"relight: warning: {note}", file=sys.stderr)
 
 
 def _rgb(path) -> tuple[object, str]:
@@ -179,8 +164,8 @@ def write_comparison(src, relit, sheet, *, panel_width: int | None = None, overw
     cat = plan_relight(SOURCE, TARGET, space=SPACE, method="cat:cat16", input_space=space).apply(original)
     de = delta_e00(bilinear, classical, space)
     panels = [
-        (f"original (sky {_triple_text(SOURCE)})", display(original, space)),
-        (f"classical (to {_triple_text(TARGET)})", display(classical, space)),
+        (f"original (sky {triple_text(SOURCE)})", display(original, space)),
+        (f"classical (to {triple_text(TARGET)})", display(classical, space)),
         ("bilinear (Granier-Damez)", display(bilinear, space)),
         ("CAT16", display(cat, space)),
         (f"dE00 bilinear-classical 0..{DE_TOP:g}", heat(de, DE_TOP)),

@@ -9,10 +9,11 @@ import os
 import re
 from dataclasses import dataclass
 
+from .errors import UsageError
 
-class SettingsError(ValueError):
-    """The command line is wrong for every frame (an unknown illuminant, method or space, bad patterns):
-    the batch stops before it starts (exit code 2)."""
+#: The command line is wrong for every frame (bad ``--frames`` or patterns, an unknown illuminant, method or
+#: space): the batch stops before it starts (exit code 2). The old name of :class:`relight.errors.UsageError`.
+SettingsError = UsageError
 
 
 _RANGE = re.compile(r"(\d+)(?:-(\d+)(?:x(\d+))?)?")

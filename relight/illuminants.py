@@ -316,14 +316,88 @@ def _from_triple(values, spec) -> Illuminant:
     return Illuminant(",".join(f"{v:g}" for v in rgb), _readonly(rgb), None, None, "rgb")
 
 
-def _parse_triple(text: str):
-    fields = [x for x in re.split(r"[,;\s]+", text.strip().strip("()[]")) if x]
-    if len(fields) != 3:
-        return None
+_SEPARATORS = re.compile(r"[,;\s]+")
+_NUMBERS = re.compile(r"[0-9.,;\s()\[\]+-]*[0-9][0-9.,;\s()\[\]+-]*")  # numbers, but not three
+
+
+def parse_rgb(text: str, what: str = "r,g,b") -> tuple[float, float, float]:
+    """Three finite numbers from ``"r,g,b"`` (commas, semicolons or spaces; brackets allowed): the one
+    parser of r,g,b text, for lights, ``--alpha`` and the service's parameters alike.
+
+    >>> parse_rgb("0.4, 0.9,1")
+    (0.4, 0.9, 1.0)
+    >>> parse_rgb("(1 0.5 0)")
+    (1.0, 0.5, 0.0)
+    """
+    from .errors import UsageError
+
+    fields = [x for x in _SEPARATORS.split(str(text).strip().strip("()[]")) if x]
     try:
-        return [float(x) for x in fields]
+        values = tuple(float(x) for x in fields)
     except ValueError:
+        values = ()
+    if len(values) != 3 or not all(np.isfinite(values)):
+        raise UsageError(f"{what} must be three finite numbers r,g,b, got {text!r}")
+    return values
+
+
+def _parse_triple(text: str):
+    """Three numbers from ``text``, or None when it is not a triple (then it may be a name or a file)."""
+    from .errors import UsageError
+
+    try:
+        return list(parse_rgb(text))
+    except UsageError:
         return None
+
+
+def check_form(spec, *, files: bool = True, what: str = "illuminant") -> str:
+    """The form of a light without resolving it: "rgb", "cct", "name", "file", "spectrum" or "map".
+
+    Raises :class:`relight.errors.UnknownName` for text that is none of them, and
+    :class:`relight.errors.UsageError` for a file when ``files`` is False (a service opens no files) or
+    for a bad triple or CCT.
+    """
+    from .errors import UnknownName, UsageError
+
+    if isinstance(spec, Illuminant):
+        return spec.kind
+    if isinstance(spec, (tuple, list)) or (isinstance(spec, np.ndarray) and spec.ndim <= 1):
+        try:
+            _from_triple(np.array(spec, dtype=np.float64).reshape(3), spec)
+        except (TypeError, ValueError) as exc:
+            raise UsageError(f"{what}: {exc}") from None
+        return "rgb"
+    if isinstance(spec, np.ndarray):
+        return "map"
+    if not isinstance(spec, (str, os.PathLike)):
+        return "spectrum"
+    text = os.fspath(spec).strip()
+    if (values := _parse_triple(text)) is not None:
+        try:
+            _from_triple(values, spec)
+        except ValueError as exc:
+            raise UsageError(f"{what}: {exc}") from None
+        return "rgb"
+    if _NUMBERS.fullmatch(text):
+        raise UsageError(f"{what}: illuminant {text!r} is not 3 numbers")
+    if match := _CCT.match(text):
+        lo, hi = CCT_RANGE_K
+        if not lo <= float(match.group(1)) <= hi:
+            raise UsageError(f"{what}: CCT {text!r} is out of range {lo:.0f}-{hi:.0f} K")
+        return "cct"
+    if not isinstance(spec, os.PathLike) and _lookup(text):
+        return "name"
+    is_file = isinstance(spec, os.PathLike) or os.path.exists(text) or os.sep in text
+    if is_file or re.search(r"\.[a-z][a-z0-9]*$", text, re.IGNORECASE):
+        if not files:
+            raise UsageError(f"{what}: {text!r}: lights from files (SPDs, image maps) are not accepted here")
+        if not os.path.isfile(text):
+            raise UnknownName(f"{what}: illuminant file not found: {text}")
+        return "file"
+    close = difflib.get_close_matches(canonical_key(text), list(_catalogue()), n=1, cutoff=0.6)
+    hint = f" (did you mean {_catalogue()[close[0]][0]}?)" if close else ""
+    raise UnknownName(f"{what}: unknown illuminant {text!r}{hint}; {FORMS}")
 
 
 def _from_sd(sd, name: str, kind: str, space, cmfs_name: str, xyz=None) -> Illuminant:
@@ -390,7 +464,7 @@ def resolve(spec, space, *, cmfs: str = DEFAULT_CMFS) -> Illuminant:
     text = spec.strip()
     if (values := _parse_triple(text)) is not None:
         return _from_triple(values, spec)
-    if re.fullmatch(r"[0-9.,;\s()\[\]+-]*[0-9][0-9.,;\s()\[\]+-]*", text):  # numbers, but not three
+    if _NUMBERS.fullmatch(text):
         raise _bad(spec, f"illuminant {spec!r} is not 3 numbers")
     if match := _CCT.match(text):
         cct = float(match.group(1))

@@ -18,10 +18,19 @@ Known loss: OpenImageIO's EXR writer cannot write a ``preview`` (thumbnail)
 image, so one in the input is dropped (its ``thumbnail_*`` attributes with it).
 
 Writes are atomic: a temporary file in the target folder, fsync, then a rename.
+
+Errors are typed (:mod:`relight.errors`) and name the file: :class:`ImageError` (the same class as
+:class:`~relight.errors.InputError`) for a file that cannot be read, :class:`~relight.errors.UnsupportedInput`
+for one that can but is not relit (deep data, no colour channels), :class:`~relight.errors.WriteError`
+for a failed write (with the system's reason, e.g. "No space left on device") and
+:class:`~relight.errors.OutputExists` for an output that is there already. OpenImageIO's messages and
+the text a damaged file holds go through :func:`relight.errors.safe_text`: no function here raises a
+``UnicodeDecodeError`` (OpenImageIO's Python binding decodes its strings as strict UTF-8).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import stat
@@ -31,10 +40,19 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
+from .errors import InputError, OutputExists, RelightError, UnsupportedInput, WriteError, safe_text
+from .metadata import INT32_TYPES as _INT32_TYPES
+from .metadata import channel_formats as _channel_formats
+from .metadata import colour_channel_groups, detected_space
+
 __all__ = [
     "Image",
     "ImageError",
+    "InputError",
+    "OutputExists",
     "Part",
+    "UnsupportedInput",
+    "WriteError",
     "colour_channel_groups",
     "detected_space",
     "read_header",
@@ -46,24 +64,11 @@ __all__ = [
 
 # Attributes that describe the colour space; stale once the colours are changed.
 _COLOUR_ATTRIBUTES = ("colorInteropID", "chromaticities", "oiio:ColorSpace")
-_INT32_TYPES = ("uint", "int")  # OIIO's names for UINT32 and INT32
 _EXACT_INT_LIMIT = 2**24  # largest integer a float32 round trip keeps exact
 
-# CIE xy of the red, green, blue primaries and the white point, as in EXR `chromaticities`.
-_D65 = (0.3127, 0.3290)
-_ACES_WHITE = (0.32168, 0.33767)
-_CHROMATICITIES = {
-    "lin_rec709": (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, *_D65),
-    "ACES2065-1": (0.7347, 0.2653, 0.0, 1.0, 0.0001, -0.077, *_ACES_WHITE),
-    "ACEScg": (0.713, 0.293, 0.165, 0.830, 0.128, 0.044, *_ACES_WHITE),
-    "lin_rec2020": (0.708, 0.292, 0.170, 0.797, 0.131, 0.046, *_D65),
-    "lin_p3d65": (0.680, 0.320, 0.265, 0.690, 0.150, 0.060, *_D65),
-}
-_CHROMATICITY_TOLERANCE = 1e-3
-
-
-class ImageError(ValueError):
-    """A file that cannot be read or written; the message is one line naming the file."""
+ImageError = InputError  # the name relight.io has always had for an unreadable file
+# Text attributes relight reads from a header; bytes in them that are not UTF-8 make the file unreadable.
+_TEXT_ATTRIBUTES = ("colorInteropID", "oiio:ColorSpace")
 
 
 @dataclass
@@ -117,110 +122,41 @@ class Image:
     parts: list[Part] = field(default_factory=list)
 
 
-def _channel_formats(spec: oiio.ImageSpec) -> tuple[str, ...]:
-    if spec.channelformats:
-        return tuple(str(t) for t in spec.channelformats)
-    return (str(spec.format),) * spec.nchannels
+def _oiio_error(source=None) -> str:
+    """OpenImageIO's last error (of ``source``, else the global one), as one printable line."""
+    try:
+        message = source.geterror() if source is not None else oiio.geterror()
+    except UnicodeDecodeError as exc:  # the binding decodes strictly; the bytes are in the exception
+        message = exc.object
+    except Exception as exc:  # never let the error report itself fail
+        message = f"(OpenImageIO's message cannot be read: {type(exc).__name__})"
+    return safe_text(message, limit=500) or "unknown OpenImageIO error"
 
 
-def _oiio_error(source) -> str:
-    """OpenImageIO's last error, as one line."""
-    message = source.geterror() if source is not None else oiio.geterror()
-    return " ".join(message.split()) or "unknown OpenImageIO error"
+@contextlib.contextmanager
+def _decoding(path):
+    """Turn a ``UnicodeDecodeError`` of the binding (a channel name, a text attribute of a damaged file)
+    into an :class:`InputError` that names the file."""
+    try:
+        yield
+    except UnicodeDecodeError as exc:
+        sample = safe_text(exc.object[max(0, exc.start - 20) : exc.end + 20], limit=80)
+        raise InputError(f"{path}: damaged header: text that is not UTF-8 ({sample!r})") from None
 
 
-def colour_channel_groups(spec: oiio.ImageSpec) -> list[tuple[str, list[int]]]:
-    """Find the channel triples that hold colour.
-
-    A triple is ``R``, ``G``, ``B`` or ``<layer>.R``, ``<layer>.G``, ``<layer>.B``
-    (OpenEXR's naming; lower-case ``r``/``g``/``b`` are accepted too, one case per
-    triple). 32-bit integer channels are IDs, never colour. Every other channel
-    (A, Z, N.x, P, motion, cryptomatte, ...) is data.
-
-    Parameters
-    ----------
-    spec : OpenImageIO.ImageSpec
-
-    Returns
-    -------
-    list of (str, list of int)
-        The layer prefix (``""`` or ``"diffuse."``) and the indices of its R, G and
-        B channels, in the order the layers first appear.
-
-    Examples
-    --------
-    >>> spec = oiio.ImageSpec(4, 4, 7, "half")
-    >>> spec.channelnames = ("R", "G", "B", "A", "diffuse.B", "diffuse.G", "diffuse.R")
-    >>> colour_channel_groups(spec)
-    [('', [0, 1, 2]), ('diffuse.', [6, 5, 4])]
-    """
-    formats = _channel_formats(spec)
-    index = {name: i for i, name in enumerate(spec.channelnames) if formats[i] not in _INT32_TYPES}
-    groups, seen = [], set()
-    for name in spec.channelnames:
-        prefix, _, last = name.rpartition(".")
-        prefix = prefix + "." if prefix else ""
-        for rgb in ("RGB", "rgb"):
-            if last in rgb and (prefix, rgb) not in seen:
-                names = [prefix + c for c in rgb]
-                if all(n in index for n in names):
-                    seen.add((prefix, rgb))
-                    groups.append((prefix, [index[n] for n in names]))
-    return groups
-
-
-def detected_space(spec: oiio.ImageSpec, file_format: str | None = None) -> tuple[str | None, str]:
-    """Say which colour space the file's metadata declares, and why.
-
-    Looks at ``colorInteropID``, then ``oiio:ColorSpace``, then the EXR
-    ``chromaticities`` (matched to Rec.709, AP0, AP1, Rec.2020 or P3-D65 within
-    1e-3). Names from the first two are returned as written: OCIO's studio config
-    knows the interop IDs as aliases. Chromaticities map to the studio config's
-    names.
-
-    Parameters
-    ----------
-    spec : OpenImageIO.ImageSpec
-    file_format : str, optional
-        OpenImageIO's format name. For ``"openexr"`` with no colour metadata at all,
-        OpenEXR's documented default (Rec.709 primaries, D65) is returned.
-
-    Returns
-    -------
-    (str or None, str)
-        The space's name, or None when nothing says; and a one-line reason.
-
-    Examples
-    --------
-    >>> spec = oiio.ImageSpec(1, 1, 3, "half")
-    >>> ap1 = (0.713, 0.293, 0.165, 0.83, 0.128, 0.044, 0.32168, 0.33767)
-    >>> spec.attribute("chromaticities", oiio.TypeDesc("float[8]"), ap1)
-    >>> detected_space(spec)
-    ('ACEScg', 'EXR chromaticities match ACEScg within 0.001')
-    """
-    interop = spec.getattribute("colorInteropID")
-    if interop:
-        return str(interop), f"colorInteropID attribute {interop!r}"
-    named = spec.getattribute("oiio:ColorSpace")
-    if named:
-        return str(named), f"oiio:ColorSpace attribute {named!r}"
-    chroma = spec.getattribute("chromaticities")
-    if chroma is not None:
-        chroma = np.asarray(chroma, dtype=np.float64)
-        for name, ref in _CHROMATICITIES.items():
-            if chroma.shape == (8,) and np.max(np.abs(chroma - ref)) <= _CHROMATICITY_TOLERANCE:
-                return name, f"EXR chromaticities match {name} within {_CHROMATICITY_TOLERANCE:g}"
-        values = ", ".join(f"{v:g}" for v in chroma.ravel())
-        return None, f"EXR chromaticities ({values}) match no known space"
-    if file_format == "openexr":
-        return "lin_rec709", "no colour metadata; OpenEXR's default chromaticities are Rec.709 primaries, D65"
-    return None, "no colorInteropID, oiio:ColorSpace or chromaticities in the file"
+def _checked_spec(spec: oiio.ImageSpec, path) -> oiio.ImageSpec:
+    """``spec``, once the text relight reads from it (channel names, colour attributes) decodes."""
+    with _decoding(path):
+        spec.channelnames  # noqa: B018  (decoded by the binding: a damaged name fails here)
+        for name in _TEXT_ATTRIBUTES:
+            spec.getattribute(name)
+    return spec
 
 
 def _read_part(inp: oiio.ImageInput, path: Path, subimage: int, miplevel: int) -> Part:
-    spec = oiio.ImageSpec(inp.spec())  # a copy: the input's spec dies with it
+    spec = _checked_spec(oiio.ImageSpec(inp.spec()), path)  # a copy: the input's spec dies with it
     if spec.deep:
-        raise ImageError(f"{path}: deep images are not supported (subimage {subimage})")
+        raise UnsupportedInput(f"{path}: deep images are not supported (subimage {subimage})")
     formats = _channel_formats(spec)
     n = spec.nchannels
     ints = [i for i, f in enumerate(formats) if f in _INT32_TYPES]
@@ -234,8 +170,10 @@ def _read_part(inp: oiio.ImageInput, path: Path, subimage: int, miplevel: int) -
     if len(ints) != n:
         for i in ints:  # see the module docstring: exact only up to 2**24 beside float channels
             native = inp.read_image(subimage, miplevel, i, i + 1, formats[i])
-            if native is None or np.abs(native.astype(np.int64)).max(initial=0) > _EXACT_INT_LIMIT:
-                raise ImageError(
+            if native is None:
+                raise ImageError(f"{path}: cannot read channel {spec.channelnames[i]!r}: {_oiio_error(inp)}")
+            if np.abs(native.astype(np.int64)).max(initial=0) > _EXACT_INT_LIMIT:
+                raise UnsupportedInput(
                     f"{path}: 32-bit integer channel {spec.channelnames[i]!r} holds values above 2**24 "
                     "next to float channels; OpenImageIO cannot write it back exactly"
                 )
@@ -246,9 +184,10 @@ def _open(path: Path) -> oiio.ImageInput:
     """An open ImageInput, or an ImageError that names the file."""
     if not path.is_file():
         raise ImageError(f"{path}: no such file")
-    inp = oiio.ImageInput.open(str(path))
+    with _decoding(path):
+        inp = oiio.ImageInput.open(str(path))
     if inp is None:
-        raise ImageError(f"{path}: not an image OpenImageIO can read ({_oiio_error(None)})")
+        raise ImageError(f"{path}: not an image OpenImageIO can read ({_oiio_error()})")
     return inp
 
 
@@ -268,25 +207,29 @@ def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> Image
     Raises
     ------
     ImageError
-        Missing file, not an image, truncated or corrupt data, deep data, no
-        colour channels.
+        Missing file, not an image, truncated or corrupt data.
+    UnsupportedInput
+        Deep data, no colour channels, 32-bit integers OpenImageIO cannot write back.
     """
     path = Path(path)
     inp = _open(path)
     try:
-        image = Image(path, inp.format_name())
-        subimage = 0
-        while inp.seek_subimage(subimage, 0):
-            miplevel = 0
-            while inp.seek_subimage(subimage, miplevel):
-                image.parts.append(_read_part(inp, path, subimage, miplevel))
-                miplevel += 1
-            subimage += 1
+        with _decoding(path):
+            image = Image(path, inp.format_name())
+            subimage = 0
+            while inp.seek_subimage(subimage, 0):
+                miplevel = 0
+                while inp.seek_subimage(subimage, miplevel):
+                    image.parts.append(_read_part(inp, path, subimage, miplevel))
+                    miplevel += 1
+                subimage += 1
     finally:
         inp.close()
+    if not image.parts:
+        raise ImageError(f"{path}: no image in the file ({_oiio_error(inp)})")
     if require_colour and not any(colour_channel_groups(p.spec) for p in image.parts):
-        names = ", ".join(image.parts[0].channel_names) if image.parts else "none"
-        raise ImageError(f"{path}: no colour channels (R, G, B or layer.R/G/B) to work on; channels: {names}")
+        names = ", ".join(safe_text(n) for n in image.parts[0].channel_names)
+        raise UnsupportedInput(f"{path}: no colour channels (R, G, B or layer.R/G/B) to work on; channels: {names}")
     return image
 
 
@@ -306,30 +249,42 @@ def _output_spec(part: Part, color_interop_id: str | None, attributes: dict | No
     return spec
 
 
+def _exists(path: Path) -> OutputExists:
+    return OutputExists(f"{path}: already exists; pass overwrite=True (--overwrite) to replace it")
+
+
+def _writer(path: Path) -> oiio.ImageOutput:
+    """OpenImageIO's writer for ``path``'s file type, or a :class:`WriteError`."""
+    out = oiio.ImageOutput.create(str(path))
+    if out is None:
+        raise WriteError(f"{path}: no OpenImageIO writer for this file type ({_oiio_error()})")
+    return out
+
+
 def _check_pixels(part: Part, path: Path) -> np.ndarray:
     spec = part.spec
     shape = (spec.height, spec.width, spec.nchannels)
     if part.pixels.shape != shape:
-        raise ImageError(f"{path}: pixels of shape {part.pixels.shape} do not match the spec's {shape}")
+        raise WriteError(f"{path}: pixels of shape {part.pixels.shape} do not match the spec's {shape}")
     return np.ascontiguousarray(part.pixels)
 
 
 def _write_file(tmp: Path, path: Path, image: Image, specs: list) -> None:
     """Write all parts to ``tmp`` with the writer for ``path``'s type."""
-    out = oiio.ImageOutput.create(str(path))
+    out = _writer(path)
     try:
         # A multi-part EXR needs every part's header up front; then each part is appended.
         firsts = tuple(spec for part, spec in zip(image.parts, specs, strict=True) if part.miplevel == 0)
         if not (out.open(str(tmp), firsts) if len(firsts) > 1 else out.open(str(tmp), firsts[0], "Create")):
-            raise ImageError(f"{path}: cannot create: {_oiio_error(out)}")
+            raise WriteError(f"{path}: cannot create: {_oiio_error(out)}")
         for k, (part, spec) in enumerate(zip(image.parts, specs, strict=True)):
             mode = "AppendMIPLevel" if part.miplevel else "AppendSubimage"
             if k and not out.open(str(tmp), spec, mode):
-                raise ImageError(f"{path}: cannot open subimage {part.subimage} for writing: {_oiio_error(out)}")
+                raise WriteError(f"{path}: cannot open subimage {part.subimage} for writing: {_oiio_error(out)}")
             if not out.write_image(_check_pixels(part, path)):
-                raise ImageError(f"{path}: cannot write subimage {part.subimage}: {_oiio_error(out)}")
+                raise WriteError(f"{path}: cannot write subimage {part.subimage}: {_oiio_error(out)}")
         if not out.close():
-            raise ImageError(f"{path}: cannot finish the file: {_oiio_error(out)}")
+            raise WriteError(f"{path}: cannot finish the file: {_oiio_error(out)}")
     finally:
         out.close()
         # OIIO's EXR writer finishes a MIP-mapped file only when the writer is destroyed,
@@ -350,10 +305,10 @@ def _link_new(tmp: Path, path: Path) -> None:
     try:
         os.link(tmp, path)  # atomic, and refuses an existing path
     except FileExistsError:
-        raise FileExistsError(f"{path}: already exists; pass overwrite=True (--overwrite) to replace it") from None
+        raise _exists(path) from None
     except OSError:  # no hard links on this file system: check, then rename
         if path.exists():
-            raise FileExistsError(f"{path}: already exists; pass overwrite=True (--overwrite) to replace it") from None
+            raise _exists(path) from None
         os.replace(tmp, path)
     else:
         tmp.unlink()
@@ -392,28 +347,27 @@ def write_image(
 
     Raises
     ------
-    FileExistsError
+    OutputExists
         ``path`` exists and ``overwrite`` is False.
-    ImageError
-        The format cannot hold the image, or writing failed.
+    WriteError
+        No writer for the type, the format cannot hold the image, or writing failed (the message
+        names ``path`` and says why, e.g. "No space left on device").
     """
     path = Path(path)
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path}: already exists; pass overwrite=True (--overwrite) to replace it")
+        raise _exists(path)
     if not image.parts:
-        raise ImageError(f"{path}: nothing to write (no parts)")
-    probe = oiio.ImageOutput.create(str(path))
-    if probe is None:
-        raise ImageError(f"{path}: no OpenImageIO writer for this file type ({_oiio_error(None)})")
+        raise WriteError(f"{path}: nothing to write (no parts)")
+    probe = _writer(path)
     kind = probe.format_name()
     subimages = {p.subimage for p in image.parts}
     if len(subimages) > 1 and not probe.supports("multiimage"):
-        raise ImageError(f"{path}: {kind} files hold one image; this one has several parts")
+        raise WriteError(f"{path}: {kind} files hold one image; this one has several parts")
     if any(p.miplevel for p in image.parts) and not probe.supports("mipmap"):
-        raise ImageError(f"{path}: {kind} files hold no MIP levels; this image has them")
+        raise WriteError(f"{path}: {kind} files hold no MIP levels; this image has them")
     if len(subimages) > 1 and len({p.spec.tile_width > 0 for p in image.parts}) > 1:
         # OIIO 3.2 fails on (scanline first) or crashes writing (tiled first) such a file.
-        raise ImageError(f"{path}: OpenImageIO cannot write a multi-part file mixing tiled and scanline parts")
+        raise WriteError(f"{path}: OpenImageIO cannot write a multi-part file mixing tiled and scanline parts")
     specs = [_output_spec(p, color_interop_id, attributes) for p in image.parts]
     mipmapped = {p.subimage for p in image.parts if p.miplevel}
     for part, spec in zip(image.parts, specs, strict=True):
@@ -430,6 +384,14 @@ def _commit(path: Path, overwrite: bool, write) -> None:
     """
     tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
     try:
+        _commit_steps(path, tmp, overwrite, write)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _commit_steps(path: Path, tmp: Path, overwrite: bool, write) -> None:
+    try:
         write(tmp)
         if path.exists():  # keep the replaced file's permissions
             os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
@@ -438,30 +400,39 @@ def _commit(path: Path, overwrite: bool, write) -> None:
             os.replace(tmp, path)
         else:
             _link_new(tmp, path)
-        try:
-            _fsync(path.parent, directory=True)
-        except OSError:  # some file systems cannot sync a folder; the data itself is synced
-            pass
-    except BaseException:
-        tmp.unlink(missing_ok=True)
+    except RelightError:
         raise
+    except OSError as exc:  # no space left, no permission, a vanished folder: the system's reason
+        raise WriteError(f"{path}: {exc.strerror or safe_text(exc)}") from exc
+    try:
+        _fsync(path.parent, directory=True)
+    except OSError:  # some file systems cannot sync a folder; the data itself is synced
+        pass
 
 
 # --- streaming: one scanline part, band by band ----------------------------------------------------
 
 
 def read_header(path: str | os.PathLike) -> tuple[str, list]:
-    """The format name and the spec of every subimage and MIP level, without reading pixels."""
-    inp = _open(Path(path))
+    """The format name and the spec of every subimage and MIP level, without reading pixels.
+
+    Raises :class:`ImageError` (naming the file) for a file that cannot be opened, or whose header holds
+    channel names or colour attributes that are not text.
+    """
+    path = Path(path)
+    inp = _open(path)
     try:
-        specs, subimage = [], 0
-        while inp.seek_subimage(subimage, 0):
-            miplevel = 0
-            while inp.seek_subimage(subimage, miplevel):
-                specs.append(oiio.ImageSpec(inp.spec()))
-                miplevel += 1
-            subimage += 1
-        return inp.format_name(), specs
+        with _decoding(path):
+            specs, subimage = [], 0
+            while inp.seek_subimage(subimage, 0):
+                miplevel = 0
+                while inp.seek_subimage(subimage, miplevel):
+                    specs.append(_checked_spec(oiio.ImageSpec(inp.spec()), path))
+                    miplevel += 1
+                subimage += 1
+            if not specs:
+                raise ImageError(f"{path}: no image in the file ({_oiio_error(inp)})")
+            return inp.format_name(), specs
     finally:
         inp.close()
 
@@ -491,20 +462,22 @@ def stream_image(
     Half and float survive float32 exactly, so untouched channels are copied bit for bit. Holding one
     band instead of the image, the file is decoded, relit and encoded in cache-sized pieces: 1.5x
     faster than reading the whole image, then writing it (benchmarks/bench_files.py).
+
+    Raises what :func:`read_image` (for ``src``) and :func:`write_image` (for ``dst``) raise.
     """
     src, path = Path(src), Path(dst)
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path}: already exists; pass overwrite=True (--overwrite) to replace it")
+        raise _exists(path)
     inp = _open(src)
     try:
-        spec = oiio.ImageSpec(inp.spec())
+        spec = _checked_spec(oiio.ImageSpec(inp.spec()), src)
         out_spec = _output_spec(Part(spec, None), color_interop_id, attributes)
 
         def write(tmp: Path) -> None:
-            out = oiio.ImageOutput.create(str(path))
+            out = _writer(path)
             try:
                 if not out.open(str(tmp), out_spec, "Create"):
-                    raise ImageError(f"{path}: cannot create: {_oiio_error(out)}")
+                    raise WriteError(f"{path}: cannot create: {_oiio_error(out)}")
                 for y in range(spec.y, spec.y + spec.height, rows):
                     end = min(y + rows, spec.y + spec.height)
                     band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, "float")
@@ -513,12 +486,13 @@ def stream_image(
                     band = band.reshape(end - y, spec.width, spec.nchannels)
                     band_fn(band)
                     if not out.write_scanlines(y, end, 0, band):
-                        raise ImageError(f"{path}: cannot write scanlines {y}-{end}: {_oiio_error(out)}")
+                        raise WriteError(f"{path}: cannot write scanlines {y}-{end}: {_oiio_error(out)}")
                 if not out.close():
-                    raise ImageError(f"{path}: cannot finish the file: {_oiio_error(out)}")
+                    raise WriteError(f"{path}: cannot finish the file: {_oiio_error(out)}")
             finally:
                 out.close()
 
-        _commit(path, overwrite, write)
+        with _decoding(src):
+            _commit(path, overwrite, write)
     finally:
         inp.close()

@@ -3,20 +3,32 @@
 A relight with global lights is one 3x3 matrix in its working space (``RelightPlan.matrix``, column
 vectors), so it ships exactly: a CLF ``Matrix`` written by OCIO's own writer, and a Look whose process
 space is the working space (OCIO converts any input into it and back). Methods that are not a matrix
-are refused: no exact transform exists for them. See docs/ocio.md.
+are refused (:class:`relight.errors.NotExportable`): no exact transform exists for them. See docs/ocio.md.
+
+What to export is a list of :class:`Look`: a :class:`relight.request.RelightRequest` and a look name
+(None: made from the request). :func:`build` checks every request (:meth:`RelightRequest.checked`, in
+the config being extended) before it plans any, and raises only :class:`relight.errors.RelightError`s.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import os
 import re
+import shutil
+import tempfile
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
+
+from .engine import plan_request
+from .errors import NotExportable, RelightError, UsageError, WriteError
+from .request import RelightRequest
 
 CLF_FORMAT = "Academy/ASC Common LUT Format"
 #: The oldest built-in studio config with the aliases relight uses (profile 2.1): OCIO >= 2.1 reads the output.
@@ -25,19 +37,16 @@ CONFIG_FILE = "config.ocio"
 ARCHIVE_FILE = "config.ocioz"
 ACES = "aces_interchange"
 _NAME_OK = re.compile(r"^[A-Za-z0-9_.][A-Za-z0-9_.\-]*$")
+_PRESET_KEYS = {"from", "to", "space", "method", "coefficients", "alpha", "blend", "name"}
 
 
-@dataclass(frozen=True)
-class RelightSpec:
-    """One relight to export: the options of ``relight.plan_relight`` plus a look name."""
+class Look(NamedTuple):
+    """One relight to export: the request, and its look name (None: :func:`default_name` of the request).
 
-    source: str
-    target: str
-    space: str = "lin_rec709"
-    method: str = "bilinear"
-    coefficients: str | None = None
-    alpha: tuple[float, float, float] | None = None
-    blend: float | None = None
+    A plain ``(request, name)`` tuple is the same thing.
+    """
+
+    request: RelightRequest
     name: str | None = None
 
 
@@ -57,6 +66,16 @@ class Export:
     config: object  # PyOpenColorIO.Config, with the looks added
     looks: list[ExportedLook] = field(default_factory=list)
     groups: dict = field(default_factory=dict)  # file name -> GroupTransform
+    folder: Path | None = None  # where :func:`export` wrote it
+    written: list[Path] = field(default_factory=list)  # the files :func:`export` wrote, in that folder
+
+
+def _as_look(item) -> Look:
+    if isinstance(item, RelightRequest):
+        return Look(item)
+    if isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], RelightRequest):
+        return Look(*item)
+    raise TypeError(f"expected a relight.ocio.Look (RelightRequest, name), got {type(item).__name__}")
 
 
 def sanitise_name(text: str) -> str:
@@ -65,109 +84,124 @@ def sanitise_name(text: str) -> str:
     as separators and a leading ``+``/``-`` as a direction)."""
     name = re.sub(r"_+", "_", re.sub(r"[^A-Za-z0-9_.\-]", "_", text)).strip("_").lstrip("-")
     if not name:
-        raise ValueError(f"cannot make a look name from {text!r}")
+        raise UsageError(f"cannot make a look name from {text!r}")
     return name
 
 
 def check_name(name: str) -> str:
     """Refuse a user-given look name that OCIO's looks syntax would split or read as a direction."""
-    if not _NAME_OK.match(name):
-        raise ValueError(
+    if not isinstance(name, str) or not _NAME_OK.match(name):
+        raise UsageError(
             f"look name {name!r} is not valid: use letters, digits, '_', '.' or '-', not starting with '-' or '+'"
         )
     return name
 
 
-def default_name(spec: RelightSpec, space_name: str) -> str:
-    parts = [str(spec.source), "to", str(spec.target), spec.method]
-    if spec.coefficients:
-        parts.append(spec.coefficients)
-    if spec.alpha is not None:
-        parts.append("alpha_" + "_".join(f"{v:g}" for v in spec.alpha))
-    if spec.blend is not None:
-        parts.append(f"blend_{spec.blend:g}")
-    parts.append(space_name)
+def _light_text(light) -> str:
+    if isinstance(light, (list, tuple, np.ndarray)):
+        return ",".join(f"{float(x):g}" for x in light)
+    return str(light)
+
+
+def default_name(request: RelightRequest, space_name: str | None = None) -> str:
+    """The look name made from a request: ``<from>_to_<to>_<method>[_<coefficients>][_alpha_..][_blend_..]_<space>``."""
+    parts = [_light_text(request.source), "to", _light_text(request.target), request.method]
+    if request.coefficients:
+        parts.append(request.coefficients)
+    if request.alpha is not None:
+        parts.append("alpha_" + "_".join(f"{v:g}" for v in request.alpha))
+    if request.blend is not None:
+        parts.append(f"blend_{request.blend:g}")
+    parts.append(space_name or request.space)
     return sanitise_name("_".join(parts).replace(",", "-"))
 
 
-def load_preset(path) -> list[RelightSpec]:
+def load_preset(path) -> list[Look]:
     """A JSON or YAML file holding a list of relights: ``{from, to, space, method, coefficients, alpha,
-    blend, name}`` each (``from`` and ``to`` required)."""
+    blend, name}`` each (``from`` and ``to`` required); one :class:`Look` each."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"preset file not found: {path}")
-    text = path.read_text()
+        raise UsageError(f"preset file not found: {path}")
     try:
+        text = path.read_text()
         if path.suffix.lower() == ".json":
             data = json.loads(text)
         else:
             import yaml
 
             data = yaml.safe_load(text)
-    except Exception as exc:  # json.JSONDecodeError, yaml.YAMLError
-        raise ValueError(f"cannot read preset {path}: {str(exc).splitlines()[0]}") from None
+    except Exception as exc:  # OSError, UnicodeDecodeError, json.JSONDecodeError, yaml.YAMLError
+        raise UsageError(f"cannot read preset {path}: {str(exc).splitlines()[0] if str(exc) else exc!r}") from None
     if not isinstance(data, list) or not data or not all(isinstance(d, dict) for d in data):
-        raise ValueError(f"preset {path} must be a non-empty list of relights ({{from: ..., to: ...}} each)")
-    return [_spec_from(d, f"{path} entry {i + 1}") for i, d in enumerate(data)]
+        raise UsageError(f"preset {path} must be a non-empty list of relights ({{from: ..., to: ...}} each)")
+    return [_look_from(d, f"{path} entry {i + 1}") for i, d in enumerate(data)]
 
 
-def _spec_from(d: dict, where: str) -> RelightSpec:
-    known = {"from", "to", "space", "method", "coefficients", "alpha", "blend", "name"}
-    if unknown := sorted(set(d) - known):
-        raise ValueError(f"{where}: unknown keys {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+def _look_from(d: dict, where: str) -> Look:
+    if unknown := sorted(set(d) - _PRESET_KEYS, key=str):
+        raise UsageError(
+            f"{where}: unknown keys {', '.join(map(str, unknown))} (known: {', '.join(sorted(_PRESET_KEYS))})"
+        )
     if "from" not in d or "to" not in d:
-        raise ValueError(f"{where}: 'from' and 'to' are required")
-    light = lambda v: ",".join(f"{x:g}" for x in v) if isinstance(v, (list, tuple)) else str(v)  # noqa: E731
+        raise UsageError(f"{where}: 'from' and 'to' are required")
     alpha = d.get("alpha")
     if alpha is not None and (not isinstance(alpha, (list, tuple)) or len(alpha) != 3):
-        raise ValueError(f"{where}: alpha must be three numbers")
-    return RelightSpec(
-        light(d["from"]),
-        light(d["to"]),
-        space=str(d.get("space", "lin_rec709")),
-        method=str(d.get("method", "bilinear")),
-        coefficients=d.get("coefficients"),
-        alpha=tuple(float(v) for v in alpha) if alpha is not None else None,
-        blend=float(d["blend"]) if d.get("blend") is not None else None,
-        name=d.get("name"),
-    )
-
-
-def _light_arg(text: str):
-    """``"0.4,0.9,1.0"`` -> an RGB triple; anything else (a name, 3200K, a file) as given."""
+        raise UsageError(f"{where}: alpha must be three numbers")
     try:
-        values = [float(v) for v in str(text).split(",")]
-    except ValueError:
-        return text
-    return tuple(values) if len(values) == 3 else text
+        request = RelightRequest(
+            _light_text(d["from"]),
+            _light_text(d["to"]),
+            space=str(d.get("space", "lin_rec709")),
+            method=str(d.get("method", "bilinear")),
+            coefficients=d.get("coefficients"),
+            alpha=tuple(float(v) for v in alpha) if alpha is not None else None,
+            blend=float(d["blend"]) if d.get("blend") is not None else None,
+        )
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"{where}: {exc}") from None
+    name = d.get("name")
+    return Look(request, str(name) if name is not None else None)
 
 
-def plan_matrix(spec: RelightSpec, cfg):
-    """Plan ``spec`` in ``cfg`` and return the plan; refuse a relight that is not one matrix."""
-    from .engine import plan_relight
+def _config(config=None):
+    """The config to extend: ``config`` (a file or a Config), else a fresh :data:`BASE_CONFIG`."""
+    import PyOpenColorIO as ocio
 
-    plan = plan_relight(
-        _light_arg(spec.source),
-        _light_arg(spec.target),
-        space=spec.space,
-        method=spec.method,
-        coefficients=spec.coefficients,
-        alpha=spec.alpha,
-        blend=spec.blend,
-        config=cfg,
-    )
+    from .spaces import load_config
+
+    if config is None:
+        return ocio.Config.CreateFromBuiltinConfig(BASE_CONFIG)
+    try:
+        return load_config(config)
+    except RelightError:
+        raise
+    except ValueError as exc:  # not found, not readable: the command line's config
+        raise UsageError(str(exc).splitlines()[0]) from None
+
+
+def plan_matrix(request: RelightRequest, cfg):
+    """Plan ``request`` in ``cfg`` and return the plan; :class:`NotExportable` when it is not one matrix."""
+    if isinstance(request, tuple):  # a Look
+        request = request[0]
+    try:
+        plan = plan_request(request, config=cfg)
+    except RelightError:
+        raise
+    except ValueError as exc:  # the engine's own: a bad light, space or option of this request
+        raise UsageError(str(exc).splitlines()[0]) from None
     if plan.matrix is None:
         is_map = plan.source.map is not None or plan.target.map is not None
         why = "a per-pixel light map is not one light" if is_map else f"method {plan.method} works per pixel"
-        raise ValueError(
+        raise NotExportable(
             f"no exact OCIO transform exists for this relight: {why}, not one 3x3 matrix; "
             "export a matrix method (classical, bilinear, cat:*, spectral:mallett2019, spectral-fit) with global lights"
         )
     return plan
 
 
-def describe(spec: RelightSpec, plan) -> str:
-    k = spec.coefficients or ("computed from CMFs for the space" if plan.method == "bilinear" else None)
+def describe(request: RelightRequest, plan) -> str:
+    """The look's description: the lights (name and rgb), the method and its options, the working space."""
+    k = request.coefficients or ("computed from CMFs for the space" if plan.method == "bilinear" else None)
     parts = [
         f"relight from {plan.source.name} (rgb {_fmt(plan.source.rgb)})"
         f" to {plan.target.name} (rgb {_fmt(plan.target.rgb)})",
@@ -175,10 +209,10 @@ def describe(spec: RelightSpec, plan) -> str:
     ]
     if k:
         parts.append(f"coefficients {k}")
-    if spec.alpha is not None:
-        parts.append(f"alpha {_fmt(spec.alpha)}")
-    if spec.blend is not None:
-        parts.append(f"blend {spec.blend:g}")
+    if request.alpha is not None:
+        parts.append(f"alpha {_fmt(request.alpha)}")
+    if request.blend is not None:
+        parts.append(f"blend {request.blend:g}")
     parts.append(f"working space {plan.space.name}")
     return "; ".join(parts) + " (generated by relight)"
 
@@ -205,31 +239,44 @@ def matrix_group(m: np.ndarray, name: str, description: str, descriptor: str):
     return group
 
 
-def build(specs: list[RelightSpec], config=None, preview_view: bool = False) -> Export:
-    """Plan every relight and extend a copy of ``config`` (default :data:`BASE_CONFIG`) with its Look."""
+def build(looks, config=None, preview_view: bool = False, *, files: bool = True) -> Export:
+    """Check and plan every look and extend a copy of ``config`` (default :data:`BASE_CONFIG`) with them.
+
+    ``looks``: :class:`Look` items, ``(request, name)`` pairs, or bare requests (named by
+    :func:`default_name`). Every request is checked (:meth:`RelightRequest.checked`, in this config; a
+    request's own ``config`` is not used) and every name validated before anything is planned. Raises
+    :class:`relight.errors.UsageError` (a bad or duplicate name, an unknown light, space or method:
+    :class:`~relight.errors.UnknownName`) or :class:`~relight.errors.NotExportable` (not one matrix).
+    ``files=False`` refuses lights that are files (SPD, image map): what a service must not open.
+    """
     import PyOpenColorIO as ocio
 
-    from .spaces import _matrix, load_config
+    from .spaces import _matrix
 
-    if not specs:
-        raise ValueError("nothing to export: give --from/--to or a preset")
-    base = load_config(config) if config is not None else ocio.Config.CreateFromBuiltinConfig(BASE_CONFIG)
+    looks = [_as_look(item) for item in looks]
+    if not looks:
+        raise UsageError("nothing to export: give --from/--to or a preset")
+    base = _config(config)
+    seen = {lk.getName() for lk in base.getLooks()}
+    named = []
+    for request, name in looks:
+        dataclasses.replace(request, config=base).checked(files=files)
+        name = check_name(name) if name else default_name(request)
+        if name in seen:
+            raise UsageError(
+                f"look {name!r} is defined twice (or exists in the config): give each relight its own name"
+            )
+        seen.add(name)
+        named.append((request, name))
     cfg = copy.deepcopy(base)  # an editable copy; the cached built-in config stays untouched
     _portable_search_path(cfg, base)
     aces = cfg.getRoleColorSpace(ACES)
     out = Export(cfg)
-    seen = {lk.getName() for lk in cfg.getLooks()}
     display = cfg.getDefaultDisplay()
     preview = (display, cfg.getDefaultView(display)) if preview_view and display else None
-    for spec in specs:
-        plan = plan_matrix(spec, cfg)
-        name = check_name(spec.name) if spec.name else default_name(spec, spec.space)
-        if name in seen:
-            raise ValueError(
-                f"look {name!r} is defined twice (or exists in the config): give each relight its own name"
-            )
-        seen.add(name)
-        text = describe(spec, plan)
+    for request, name in named:
+        plan = plan_matrix(request, cfg)
+        text = describe(request, plan)
         if aces:
             to_ws = _matrix(cfg, aces, plan.space.name)
             lmt = np.linalg.inv(to_ws) @ plan.matrix @ to_ws
@@ -270,34 +317,76 @@ def _add_preview_view(cfg, display: str, view: str, look: str) -> None:
 def write_clf(export: Export, file_name: str, out_dir) -> Path:
     """Write one of the export's CLF files (``export.groups[file_name]``) into ``out_dir``."""
     path = Path(out_dir) / file_name
-    export.groups[file_name].write(formatName=CLF_FORMAT, fileName=str(path), config=export.config)
+    try:
+        export.groups[file_name].write(formatName=CLF_FORMAT, fileName=str(path), config=export.config)
+    except Exception as exc:  # PyOpenColorIO.Exception: the file could not be written
+        raise WriteError(f"{path}: cannot write: {exc}") from exc
     return path
 
 
 def write(export: Export, out_dir, archive: bool = True) -> list[Path]:
-    """Write the CLF files, the config and (when the config allows it) the ``.ocioz`` archive."""
+    """Write the CLF files, the config and (when the config allows it) the ``.ocioz`` archive into
+    ``out_dir`` (created); returns their paths."""
+    import PyOpenColorIO as ocio
+
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    for fname in export.groups:
-        written.append(write_clf(export, fname, out_dir))
     cfg = export.config
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise WriteError(f"{out_dir}: cannot create the folder: {exc.strerror or exc}") from exc
+    written = [write_clf(export, fname, out_dir) for fname in export.groups]
     cfg.setWorkingDir(str(out_dir))
-    cfg.validate()
-    cfg.serialize(str(out_dir / CONFIG_FILE))
-    written.append(out_dir / CONFIG_FILE)
-    if archive:
-        if not cfg.isArchivable():
-            raise ValueError("this config cannot be archived (.ocioz): its search paths leave the config folder")
-        cfg.archive(str(out_dir / ARCHIVE_FILE))
-        written.append(out_dir / ARCHIVE_FILE)
+    if archive and not cfg.isArchivable():
+        raise UsageError("this config cannot be archived (.ocioz): its search paths leave the config folder")
+    try:
+        cfg.validate()
+    except ocio.Exception as exc:  # the config given to extend is not valid
+        raise UsageError(f"the OCIO config to extend is not valid: {str(exc).splitlines()[0]}") from None
+    for name, save in ((CONFIG_FILE, cfg.serialize), (ARCHIVE_FILE, cfg.archive)):
+        if name == ARCHIVE_FILE and not archive:
+            continue
+        try:
+            save(str(out_dir / name))
+        except Exception as exc:  # PyOpenColorIO.Exception, OSError
+            raise WriteError(f"{out_dir / name}: cannot write: {exc}") from exc
+        written.append(out_dir / name)
     return written
 
 
-def export(specs, out_dir, config=None, preview_view=False, archive=True) -> Export:
-    """Plan, build and write: the whole ``relight ocio export``."""
-    ex = build(list(specs), config=config, preview_view=preview_view)
-    write(ex, out_dir, archive=archive)
+def export(
+    looks, output, *, config=None, preview_view: bool = False, archive: bool = True, overwrite: bool = False
+) -> Export:
+    """Check, plan, build and write: the whole ``relight ocio export``, into the folder ``output``.
+
+    The folder must be new or empty (``overwrite``: write into it anyway) and its parent must exist. The
+    files are written to a temporary folder beside it, then moved in: a failure leaves nothing partial.
+    Returns the :class:`Export`, with ``folder`` and ``written`` set.
+    """
+    out = Path(os.path.abspath(output))
+    if out.is_file():
+        raise UsageError(f"-o must be a folder, {out} is a file")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise UsageError(f"{out} is not empty; pass --overwrite to write into it")
+    if not out.parent.is_dir():
+        raise UsageError(f"output folder's parent does not exist: {out.parent}")
+    ex = build(looks, config=config, preview_view=preview_view)
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=".relight-ocio-", dir=out.parent))  # nothing partial is left in out
+    except OSError as exc:
+        raise WriteError(f"{out.parent}: cannot write: {exc.strerror or exc}") from exc
+    try:
+        written = write(ex, tmp, archive=archive)
+        out.mkdir(exist_ok=True)
+        for path in written:
+            os.replace(path, out / path.name)
+            ex.written.append(out / path.name)
+    except OSError as exc:
+        raise WriteError(f"{exc.filename or out}: {exc.strerror or exc}") from exc
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    ex.folder = out
+    ex.config.setWorkingDir(str(out))
     return ex
 
 
@@ -305,7 +394,12 @@ def spaces_report(config=None) -> dict:
     """The import side: the config's roles and each working space's matrices, read from the config."""
     from .spaces import config_name, load_config, spaces, working_space
 
-    cfg = load_config(config)
+    try:
+        cfg = load_config(config)
+    except RelightError:
+        raise
+    except ValueError as exc:  # not found, not readable
+        raise UsageError(str(exc).splitlines()[0]) from None
     roles = {r: cfg.getRoleColorSpace(r) for r in ("scene_linear", ACES, "cie_xyz_d65_interchange")}
     result = {"config": config_name(cfg), "roles": {k: v for k, v in roles.items() if v}, "spaces": []}
     for name in spaces(cfg):

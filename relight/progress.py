@@ -143,7 +143,7 @@ class Progress(Bar):
         return f"{self.count}/{self.total}"
 
     def update(self, result) -> None:
-        """Count one frame; ``result`` is a :class:`relight.batch.Result`."""
+        """Count one frame; ``result`` is a :class:`relight.executors.Result` (its message one safe line)."""
         self.count += 1
         if not result.ok:
             self.message(f"relight: error: {result.message}")

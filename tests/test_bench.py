@@ -1,6 +1,5 @@
 """The quick benchmark runs in the test suite and checks its own invariants (issue 7)."""
 
-import argparse
 import json
 
 import numpy as np
@@ -41,8 +40,8 @@ def test_bilinear_beats_classical_on_reflection(quick):
 
 
 def test_training_and_evaluation_sets_are_apart(quick):
-    from relight import spectral
     from relight.bench import data
+    from relight.methods import spectral
 
     _, result = quick
     train = spectral.training_reflectances(data.CMFS)
@@ -89,8 +88,8 @@ def test_auto_picks_classical_for_near_white_and_explains():
 
 
 def test_auto_uses_spectra_only_when_the_gain_is_real():
-    from relight import auto
     from relight.engine import plan_relight
+    from relight.methods import auto
 
     near = plan_relight("D65", "D50", method="auto", method_options={"tolerance": 1.0})
     assert near.plan.description.startswith("auto chose classical")
@@ -103,11 +102,10 @@ def test_auto_uses_spectra_only_when_the_gain_is_real():
 
 
 def test_bench_command_refuses_a_bad_output(tmp_path):
-    from relight.bench.commands import add_parsers
-    from relight.cli import UsageError
+    from relight.cli import build_parser
+    from relight.errors import UsageError
 
-    parser = argparse.ArgumentParser()
-    add_parsers(parser.add_subparsers())
+    parser = build_parser()
     args = parser.parse_args(["bench", "--quick", "-o", str(tmp_path / "missing" / "deeper")])
     with pytest.raises(UsageError, match="does not exist"):
         args.run(args)
@@ -116,3 +114,7 @@ def test_bench_command_refuses_a_bad_output(tmp_path):
     args = parser.parse_args(["bench", "-o", str(afile)])
     with pytest.raises(UsageError, match="not a folder"):
         args.run(args)
+    from relight.bench import benchmark  # the front's plain function, what the command calls
+
+    with pytest.raises(UsageError, match="not a folder"):
+        benchmark(afile, quick=True)

@@ -1,6 +1,5 @@
 """`relight example`: the paper's section 7.2 relight of the bundled photograph, and its sheet."""
 
-import argparse
 from importlib.resources import as_file
 
 import numpy as np
@@ -9,14 +8,14 @@ import pytest
 
 import relight
 from relight import example
-from relight.cli import UsageError
+from relight.cli import build_parser, main
+from relight.errors import OutputExists, UsageError
 from relight.io import detected_space, read_image
 
 
 def run_example(*argv):
-    parser = argparse.ArgumentParser(prog="relight")
-    example.add_parsers(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["example", *map(str, argv)])
+    """``relight example ARGV``: the CLI's table and command, its errors raised (not printed)."""
+    args = build_parser().parse_args(["example", *map(str, argv)])
     return args.run(args)
 
 
@@ -88,8 +87,22 @@ def test_refuses_existing_sheet_alone(tmp_path):
 
 def test_overwrite_replaces(tmp_path):
     (tmp_path / example.SHEET_NAME).write_bytes(b"old")
-    assert run_example("-o", tmp_path, "--overwrite", "--panel-width", 64) == 0
+    result = example.run(tmp_path, overwrite=True, panel_width=64)  # the front's plain function
     assert (tmp_path / example.SHEET_NAME).read_bytes()[:4] == b"\x89PNG"
+    assert result["exr"] == tmp_path / example.EXR_NAME and result["sheet"] == tmp_path / example.SHEET_NAME
+    assert 0 < result["mean"] <= result["p95"] <= result["max"]
+    with pytest.raises(OutputExists, match="already exists"):
+        example.run(tmp_path, panel_width=64)
+
+
+def test_the_command_prints_what_it_wrote_and_maps_errors_to_exit_codes(tmp_path, capsys):
+    assert main(["example", "-o", str(tmp_path), "--panel-width", "32"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"wrote {tmp_path / example.EXR_NAME} (bilinear, 0.4,0.9,1 -> 1,0.9,0.1, lin_rec709)"
+    assert out[1].startswith(f"wrote {tmp_path / example.SHEET_NAME}: original | classical | bilinear | CAT16")
+    assert main(["example", "-o", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"relight: error: {tmp_path / example.EXR_NAME}: already exists; pass --overwrite to replace it"]
 
 
 def test_bad_panel_width(tmp_path):

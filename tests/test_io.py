@@ -220,7 +220,7 @@ def test_mixed_tiled_and_scanline_parts_are_refused(tmp_path, rng):
     image = rio.read_image(src)
     image.parts[1].spec.tile_width = image.parts[1].spec.tile_height = 16
     image.parts[1].spec.tile_depth = 1
-    with pytest.raises(rio.ImageError, match="mixing tiled and scanline"):
+    with pytest.raises(rio.WriteError, match="mixing tiled and scanline"):
         rio.write_image(tmp_path / "out.exr", image)
     assert leftovers(tmp_path, src) == []
 
@@ -232,7 +232,7 @@ def test_large_int_beside_float_channels_is_refused(tmp_path):
     px = np.zeros((4, 8, 4), np.float32)
     px[..., 3] = 0.75  # about 3.2e9 once written as uint
     write_with_oiio(src, [(spec, px)])
-    with pytest.raises(rio.ImageError, match=r"ids\.exr.*'id'.*2\*\*24"):
+    with pytest.raises(rio.UnsupportedInput, match=r"ids\.exr.*'id'.*2\*\*24"):
         rio.read_image(src)
 
 
@@ -407,12 +407,12 @@ def test_failure_mid_write_leaves_nothing(tmp_path, rng, monkeypatch):
     assert leftovers(tmp_path, src) == []
 
 
-def test_oiio_write_error_is_image_error(tmp_path, rng, monkeypatch):
+def test_oiio_write_error_is_a_write_error(tmp_path, rng, monkeypatch):
     src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
     carrots_like(src, rng)
     image = rio.read_image(src)
     monkeypatch.setattr(oiio.ImageOutput, "write_image", lambda self, pixels: False)
-    with pytest.raises(rio.ImageError, match=r"out\.exr"):
+    with pytest.raises(rio.WriteError, match=r"out\.exr"):
         rio.write_image(dst, image)
     assert leftovers(tmp_path, src) == []
 
@@ -422,7 +422,7 @@ def test_bad_pixels_shape_leaves_nothing(tmp_path, rng):
     carrots_like(src, rng)
     image = rio.read_image(src)
     image.parts[0].pixels = image.parts[0].pixels[:, :, :3]
-    with pytest.raises(rio.ImageError, match="do not match"):
+    with pytest.raises(rio.WriteError, match="do not match"):
         rio.write_image(dst, image)
     assert leftovers(tmp_path, src) == []
 
@@ -431,7 +431,7 @@ def test_existing_output_is_refused(tmp_path, rng):
     src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
     carrots_like(src, rng)
     dst.write_bytes(b"precious")
-    with pytest.raises(FileExistsError, match=r"out\.exr.*overwrite"):
+    with pytest.raises(rio.OutputExists, match=r"out\.exr.*overwrite"):
         rio.write_image(dst, rio.read_image(src))
     assert dst.read_bytes() == b"precious"
     assert leftovers(tmp_path, src, dst) == []
@@ -441,7 +441,7 @@ def test_same_path_without_overwrite_is_refused(tmp_path, rng):
     src = tmp_path / "in.exr"
     carrots_like(src, rng)
     before = digest(src)
-    with pytest.raises(FileExistsError):
+    with pytest.raises(rio.OutputExists):
         rio.write_image(src, relit(rio.read_image(src)))
     assert digest(src) == before and leftovers(tmp_path, src) == []
 
@@ -473,7 +473,7 @@ def test_same_path_failure_keeps_input(tmp_path, rng, monkeypatch):
     before = digest(src)
     image = relit(rio.read_image(src))
     monkeypatch.setattr(oiio.ImageOutput, "close", lambda self: False)
-    with pytest.raises(rio.ImageError, match="cannot finish"):
+    with pytest.raises(rio.WriteError, match="cannot finish"):
         rio.write_image(src, image, overwrite=True)
     assert digest(src) == before and leftovers(tmp_path, src) == []
 
@@ -481,7 +481,7 @@ def test_same_path_failure_keeps_input(tmp_path, rng, monkeypatch):
 def test_unknown_output_type(tmp_path, rng):
     src = tmp_path / "in.exr"
     carrots_like(src, rng)
-    with pytest.raises(rio.ImageError, match=r"out\.nosuchformat"):
+    with pytest.raises(rio.WriteError, match=r"out\.nosuchformat"):
         rio.write_image(tmp_path / "out.nosuchformat", rio.read_image(src))
     assert leftovers(tmp_path, src) == []
 
@@ -489,7 +489,7 @@ def test_unknown_output_type(tmp_path, rng):
 def test_multipart_into_single_image_format_is_refused(tmp_path, rng):
     src = tmp_path / "in.exr"
     multipart_file(src, rng)
-    with pytest.raises(rio.ImageError, match=r"out\.png.*several parts"):
+    with pytest.raises(rio.WriteError, match=r"out\.png.*several parts"):
         rio.write_image(tmp_path / "out.png", rio.read_image(src))
     assert leftovers(tmp_path, src) == []
 
@@ -544,6 +544,69 @@ def test_deep_image(tmp_path):
     out = oiio.ImageOutput.create(str(path))
     assert out.open(str(path), spec) and out.write_deep_image(deep) and out.close()
     one_line_error_naming(path, "deep images are not supported")
+
+    with pytest.raises(rio.UnsupportedInput):  # readable, but not something relight relights
+        rio.read_image(path)
+
+
+def test_error_types_are_the_shared_ones():
+    from relight import errors
+
+    assert rio.ImageError is errors.InputError  # one class, two names
+    assert issubclass(rio.UnsupportedInput, rio.ImageError) and not issubclass(rio.WriteError, rio.ImageError)
+    assert rio.OutputExists is errors.OutputExists and rio.OutputExists.exit_code == 2
+    assert rio.ImageError.exit_code == rio.WriteError.exit_code == 1
+
+
+def test_a_message_that_is_not_utf8_is_an_image_error_naming_the_file(tmp_path):
+    """A damaged header makes OpenImageIO quote bytes that are not UTF-8, which its Python binding cannot
+    decode; relight.io reports the file with the message's text (bad bytes replaced), never the decode error."""
+    good = tmp_path / "good.exr"
+    write_with_oiio(good, [(rgb_spec(4, 4, "half", ("R", "G", "B")), np.ones((4, 4, 3), np.float32))])
+    data = good.read_bytes()
+    assert data.count(b"chlist") == 1
+    bad = tmp_path / "bad type.exr"
+    bad.write_bytes(data.replace(b"chlist", b"\xff\xfelist"))
+    for read in (rio.read_header, rio.read_image):
+        with pytest.raises(rio.ImageError, match="not an image") as info:
+            read(bad)
+        message = str(info.value)
+        assert message.startswith(f"{bad}: ") and "\n" not in message and "\ufffd" in message
+    assert rio._oiio_error() == "unknown OpenImageIO error"  # the message was taken, none is pending
+
+
+def test_text_that_is_not_utf8_in_a_header_is_an_image_error():
+    class Damaged:  # what the binding does with a channel name holding bytes that are not UTF-8
+        @property
+        def channelnames(self):
+            return b"R\xff".decode()
+
+    with pytest.raises(rio.ImageError, match=r"^x\.exr: damaged header: text that is not UTF-8"):
+        rio._checked_spec(Damaged(), Path("x.exr"))
+
+
+def test_a_failed_write_names_the_output_and_the_system_reason(tmp_path, rng, monkeypatch):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    carrots_like(src, rng)
+    image = rio.read_image(src)
+
+    def full(path, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(rio, "_fsync", full)
+    with pytest.raises(rio.WriteError, match=r"^.*out\.exr: No space left on device$"):
+        rio.write_image(dst, image)
+    with pytest.raises(rio.WriteError, match=r"streamed\.exr: No space left on device$"):
+        rio.stream_image(src, tmp_path / "streamed.exr", lambda band: None)
+    assert leftovers(tmp_path, src) == []
+
+
+def test_an_output_without_a_writer_is_a_write_error(tmp_path):
+    src = tmp_path / "in.exr"
+    _scanline_exr(src)
+    with pytest.raises(rio.WriteError, match=r"out\.nosuchformat: no OpenImageIO writer"):
+        rio.stream_image(src, tmp_path / "out.nosuchformat", lambda band: None)
+    assert leftovers(tmp_path, src) == []
 
 
 # ---------------------------------------------------------------- other formats
@@ -642,7 +705,7 @@ def test_stream_failure_leaves_nothing(tmp_path):
     with pytest.raises(RuntimeError):
         rio.stream_image(src, tmp_path / "out.exr", fail_late, rows=16)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.exr"]
-    with pytest.raises(FileExistsError):
+    with pytest.raises(rio.OutputExists):
         rio.stream_image(src, src, _double_rgb)
 
 

@@ -14,8 +14,9 @@ oiio = pytest.importorskip("OpenImageIO")
 
 import relight  # noqa: E402
 from relight import ocio as rocio  # noqa: E402
-from relight.cli import Parser, UsageError  # noqa: E402
-from relight.ocio_commands import add_parsers  # noqa: E402
+from relight.cli import build_parser  # noqa: E402
+from relight.errors import NotExportable, UnknownName, UsageError  # noqa: E402
+from relight.request import RelightRequest  # noqa: E402
 from relight.spaces import working_space  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,9 +40,8 @@ MATRIX_RELIGHTS = [
 
 
 def run_cli(*argv) -> int:
-    parser = Parser(prog="relight")
-    add_parsers(parser.add_subparsers(dest="command", required=True, parser_class=Parser))
-    args = parser.parse_args(list(argv))
+    """``relight ARGV``: the CLI's table and command, its errors raised (not printed)."""
+    args = build_parser().parse_args(list(argv))
     return args.run(args)
 
 
@@ -81,12 +81,12 @@ def apply_cpu(processor, img):
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
     out = tmp_path_factory.mktemp("export")
-    specs = [rocio.RelightSpec(name=name, **opts) for name, opts in MATRIX_RELIGHTS]
-    ex = rocio.export(specs, out)
+    looks = [rocio.Look(RelightRequest(**opts), name) for name, opts in MATRIX_RELIGHTS]
+    ex = rocio.export(looks, out)
     img = hdr_image()
     write_exr(out / "in.exr", img)
     cfg = ocio.Config.CreateFromBuiltinConfig(rocio.BASE_CONFIG)
-    refs = {name: rocio.plan_matrix(rocio.RelightSpec(**opts), cfg) for name, opts in MATRIX_RELIGHTS}
+    refs = {name: rocio.plan_matrix(RelightRequest(**opts), cfg) for name, opts in MATRIX_RELIGHTS}
     return out, ex, img, refs
 
 
@@ -138,7 +138,7 @@ def test_look_and_clf_match_the_engine_in_every_ocio_tool(exported, name):
 @needs_tools
 def test_aces_lmt_matches_the_engine_on_aces2065_pixels(exported):
     out, _ex, img, _refs = exported
-    spec = rocio.RelightSpec(**dict(MATRIX_RELIGHTS)["bilinear_rec709"])
+    spec = RelightRequest(**dict(MATRIX_RELIGHTS)["bilinear_rec709"])
     cfg = ocio.Config.CreateFromBuiltinConfig(rocio.BASE_CONFIG)
     plan = relight.plan_relight(
         (0.4, 0.9, 1.0), (1.0, 0.9, 0.1), space=spec.space, input_space="ACES2065-1", config=cfg
@@ -178,7 +178,7 @@ def test_per_shot_relight_through_a_context_variable(tmp_path):
     (tmp_path / "config.ocio").write_text(yaml_text)
     shots = {"default": ("D65", "D65"), "sh010": ("D65", "A"), "sh020": ("0.4,0.9,1.0", "1.0,0.9,0.1")}
     for shot, (s, t) in shots.items():
-        ex = rocio.build([rocio.RelightSpec(s, t, space="ACEScg", name=f"{shot}_relight")])
+        ex = rocio.build([rocio.Look(RelightRequest(s, t, space="ACEScg"), f"{shot}_relight")])
         rocio.write_clf(ex, f"{shot}_relight.clf", tmp_path / "shots")
     cfg = ocio.Config.CreateFromFile(str(tmp_path / "config.ocio"))
     cfg.validate()
@@ -191,7 +191,7 @@ def test_per_shot_relight_through_a_context_variable(tmp_path):
         ctx = cfg.getCurrentContext()
         ctx["SHOT"] = shot
         plan = rocio.plan_matrix(
-            rocio.RelightSpec(s, t, space="ACEScg"), ocio.Config.CreateFromBuiltinConfig(rocio.BASE_CONFIG)
+            RelightRequest(s, t, space="ACEScg"), ocio.Config.CreateFromBuiltinConfig(rocio.BASE_CONFIG)
         )
         assert_close(
             apply_cpu(cfg.getProcessor(ctx, look, ocio.TRANSFORM_DIR_FORWARD), img), plan.apply(img.copy()), 1e-5
@@ -202,7 +202,7 @@ def test_per_shot_relight_through_a_context_variable(tmp_path):
         cmd += ["--ociolook:from=ACEScg:to=ACEScg:key=SHOT:value=sh010", "shot_relight", "-o", str(tmp_path / "o.exr")]
         subprocess.run(cmd, check=True, capture_output=True)
         plan = rocio.plan_matrix(
-            rocio.RelightSpec("D65", "A", space="ACEScg"), ocio.Config.CreateFromBuiltinConfig(rocio.BASE_CONFIG)
+            RelightRequest("D65", "A", space="ACEScg"), ocio.Config.CreateFromBuiltinConfig(rocio.BASE_CONFIG)
         )
         assert_close(read_exr(tmp_path / "o.exr"), plan.apply(img.copy()), 1e-5)
 
@@ -283,8 +283,8 @@ def test_invalid_config_file_is_one_line(tmp_path):
 def test_per_pixel_light_map_is_refused(tmp_path):
     light = tmp_path / "map.exr"
     write_exr(light, np.full((4, 4, 3), 0.5, np.float32))
-    with pytest.raises(ValueError, match="no exact OCIO transform exists"):
-        rocio.build([rocio.RelightSpec(str(light), "D65")])
+    with pytest.raises(NotExportable, match="no exact OCIO transform exists"):
+        rocio.build([RelightRequest(str(light), "D65")])
 
 
 def test_look_names_are_sanitised_by_a_clear_rule():
@@ -302,7 +302,7 @@ def test_user_config_is_extended_with_relative_search_paths_kept(tmp_path):
     cfg = ocio.Config.CreateFromBuiltinConfig(rocio.BASE_CONFIG)
     cfg.setSearchPath("luts")
     cfg.serialize(str(src / "config.ocio"))
-    ex = rocio.build([rocio.RelightSpec("D65", "A")], config=src / "config.ocio")
+    ex = rocio.build([RelightRequest("D65", "A")], config=src / "config.ocio")
     assert list(ex.config.getSearchPaths()) == [".", str(src / "luts")]
     rocio.write(ex, tmp_path / "out", archive=False)
     ocio.Config.CreateFromFile(str(tmp_path / "out" / "config.ocio")).validate()
@@ -315,3 +315,41 @@ def test_spaces_report_reads_any_config(capsys):
     report = rocio.spaces_report()
     ws = next(s for s in report["spaces"] if s["name"] == "ACEScg")
     np.testing.assert_array_equal(ws["rgb_to_xyz_d65"], working_space("ACEScg").rgb_to_xyz)
+
+
+def test_looks_are_requests_with_a_name_and_errors_are_typed(tmp_path):
+    request = RelightRequest("D65", "A", space="ACEScg")
+    ex = rocio.build([request, (request, "second"), rocio.Look(RelightRequest("D65", "FL11"), "third")])
+    assert [lk.name for lk in ex.looks] == ["D65_to_A_bilinear_ACEScg", "second", "third"]
+    with pytest.raises(UnknownName, match="unknown illuminant"):
+        rocio.build([RelightRequest("D65", "nowhere")])
+    with pytest.raises(UnknownName, match="unknown method"):
+        rocio.build([RelightRequest("D65", "A", method="magic")])
+    with pytest.raises(NotExportable):
+        rocio.build([RelightRequest("D65", "A", method="spectral:smits1999")])
+    with pytest.raises(UsageError, match="is not valid"):
+        rocio.build([rocio.Look(request, "a b")])
+    spd = tmp_path / "light.csv"
+    spd.write_text("".join(f"{nm},1\n" for nm in range(380, 781, 5)))
+    with pytest.raises(UsageError, match="not accepted here"):  # a service opens no files
+        rocio.build([RelightRequest(str(spd), "D65")], files=False)
+    assert rocio.build([RelightRequest(str(spd), "D65")]).looks[0].matrix.shape == (3, 3)
+    preset = tmp_path / "p.yaml"
+    preset.write_text("- {from: [0.4, 0.9, 1.0], to: A, name: sky, alpha: [0, 0, 1]}\n")
+    (look,) = rocio.load_preset(preset)
+    assert look == rocio.Look(RelightRequest("0.4,0.9,1", "A", alpha=(0.0, 0.0, 1.0)), "sky")
+    preset.write_text("- {from: D65, to: A, colour: red}\n")
+    with pytest.raises(UsageError, match="unknown keys colour"):
+        rocio.load_preset(preset)
+
+
+def test_export_writes_nothing_partial_and_refuses_a_non_empty_folder(tmp_path):
+    out = tmp_path / "o"
+    ex = rocio.export([RelightRequest("D65", "A")], out, archive=False)
+    assert ex.folder == out and sorted(p.name for p in ex.written) == sorted(p.name for p in out.iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]  # no temporary folder left beside it
+    with pytest.raises(UsageError, match="not empty"):
+        rocio.export([RelightRequest("D65", "A")], out)
+    with pytest.raises(UnknownName, match="unknown illuminant"):
+        rocio.export([RelightRequest("D65", "nowhere")], tmp_path / "p")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]

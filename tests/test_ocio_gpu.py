@@ -8,6 +8,7 @@ pytest.importorskip("moderngl")
 
 from relight import ocio as rocio  # noqa: E402
 from relight.render.context import ContextError, context  # noqa: E402
+from relight.request import RelightRequest  # noqa: E402
 
 FRAGMENT = """#version 400 core
 uniform sampler2D image;
@@ -53,7 +54,7 @@ def test_exported_look_glsl_matches_ocio_cpu():
         context()
     except ContextError as exc:
         pytest.skip(str(exc))
-    ex = rocio.build([rocio.RelightSpec("0.4,0.9,1.0", "1.0,0.9,0.1", name="sky", space="ACEScg")])
+    ex = rocio.build([rocio.Look(RelightRequest("0.4,0.9,1.0", "1.0,0.9,0.1", space="ACEScg"), "sky")])
     look = ocio.LookTransform(src="ACES2065-1", dst="ACES2065-1", looks="sky")
     # the look's FileTransform is resolved against the written CLF, so write it to a temporary folder
     import tempfile

@@ -67,11 +67,11 @@ def test_quiet_bar_writes_nothing():
 def test_radiosity_command_prints_progress_to_stderr_and_writes_the_exr(tmp_path, capsys, quiet):
     import OpenImageIO as oiio
 
-    from relight.render import commands
+    from relight.cli import build_parser
 
     out = tmp_path / "r.exr"
     argv = ["radiosity", "cornell", "-o", str(out), "--mesh", "280", "--tol", "1e9", "--bands", "4"]
-    args = commands.parser().parse_args([*argv, "--width", "16", "--height", "16"] + (["-q"] if quiet else []))
+    args = build_parser().parse_args([*argv, "--width", "16", "--height", "16"] + (["-q"] if quiet else []))
     assert args.run(args) == 0
     err = capsys.readouterr().err
     if quiet:

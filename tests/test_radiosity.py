@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import relight
-from relight.radiosity import formfactors, geometry, hemicube, solve, study
+from relight.radiosity import formfactors, geometry, hemicube, solve, study, subdivision
 from relight.render import scene
 
 #: Energy balance tolerance: light lost by the discretised form factors, as a share of the emitted power.
@@ -91,6 +91,6 @@ def test_band_count_meets_its_bound(cornell):
 
 def test_refinement_splits_only_where_direct_light_varies():
     s = scene.cornell()
-    coarse, fine = geometry.mesh(s, 140.0), geometry.refine(s, 140.0, tol=1.0, levels=1)
+    coarse, fine = geometry.mesh(s, 140.0), subdivision.refine(s, 140.0, tol=1.0, levels=1)
     assert len(coarse) < len(fine) < 4 * len(coarse)
-    assert geometry.refine(s, 140.0, tol=1e9, levels=1).area.size == len(coarse)
+    assert subdivision.refine(s, 140.0, tol=1e9, levels=1).area.size == len(coarse)

@@ -112,10 +112,10 @@ def test_bands_reduce_to_the_fine_sum():
 def test_render_command_writes_exr_and_sheet(tmp_path):
     import OpenImageIO as oiio
 
-    from relight.render import commands
+    from relight.cli import build_parser
 
     out, png = tmp_path / "c.exr", tmp_path / "c.png"
-    args = commands.parser().parse_args(
+    args = build_parser().parse_args(
         ["render", "cornell", "--light", "cyan", "-o", str(out), "--sheet", str(png), "--width", "48", "--height", "32"]
     )
     assert args.run(args) == 0
@@ -127,21 +127,35 @@ def test_render_command_writes_exr_and_sheet(tmp_path):
 
 
 def test_render_command_rejects_bad_input(tmp_path):
-    from relight.cli import UsageError
-    from relight.render import commands
+    from relight.cli import build_parser
+    from relight.errors import UsageError
 
     for argv in (["render", "-o", str(tmp_path / "x.png")], ["render", "-o", str(tmp_path / "no" / "x.exr")]):
-        args = commands.parser().parse_args(argv)
+        args = build_parser().parse_args(argv)
         with pytest.raises(UsageError):
             args.run(args)
-    args = commands.parser().parse_args(["render", "-o", str(tmp_path / "x.exr"), "--bands", "0", "--width", "8"])
+    args = build_parser().parse_args(["render", "-o", str(tmp_path / "x.exr"), "--bands", "0", "--width", "8"])
     with pytest.raises(UsageError):
         args.run(args)
     assert not list(tmp_path.iterdir())
 
 
+def test_render_is_a_plain_function_refusing_bad_input_before_it_renders(tmp_path):
+    from relight import render
+    from relight.errors import OutputExists, UnknownName, UsageError
+
+    (tmp_path / "x.exr").write_bytes(b"keep")
+    with pytest.raises(OutputExists):
+        render.render(tmp_path / "x.exr", width=8, height=8)
+    with pytest.raises(UnknownName):
+        render.render(tmp_path / "y.exr", space="lin_nowhere", width=8, height=8)
+    with pytest.raises(UsageError, match="light must be one of"):
+        render.radiosity(tmp_path / "y.exr", light="purple")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.exr"]
+
+
 def test_commands_module_imports_nothing_heavy():
-    code = "import sys, relight.render.commands, relight.radiosity; "
+    code = "import sys, relight.render, relight.cli.scenes, relight.radiosity; "
     code += "print(' '.join(m for m in ('moderngl', 'colour', 'OpenImageIO', 'matplotlib') if m in sys.modules))"
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.strip() == ""

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import relight
-from relight import spectral
 from relight.engine import plan_relight
 from relight.illuminants import resolve
+from relight.methods import spectral
 
 CMFS = "CIE 1931 2 Degree Standard Observer"
 SPECTRAL = ("spectral:smits1999", "spectral:mallett2019", "spectral-fit", "spectral-fit:de2000")

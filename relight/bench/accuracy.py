@@ -52,7 +52,7 @@ def predict(variant: dict, source, target, colours: np.ndarray, ws) -> tuple[np.
 def delta_e(pred: np.ndarray, truth: np.ndarray, white_rgb, ws) -> np.ndarray:
     import colour
 
-    from relight import spectral
+    from relight.methods import spectral
 
     with np.errstate(all="ignore"):
         return np.asarray(

@@ -3,7 +3,7 @@
 Sets and their use (stated in every output):
 
 - **training** of ``spectral-fit``: ColorChecker N Ohta, BabelColor Average, rawtoaces v1 190 patches
-  (:func:`relight.spectral.training_reflectances`); ``auto`` decides on the first two (48). Never evaluated.
+  (:func:`relight.methods.spectral.training_reflectances`); ``auto`` decides on the first two (48). Never evaluated.
 - **evaluation**: CIE 1995 TCS01-14, CIE 2024 TCS, NIST CQS 9.0 VS1-15, NIST CQS 7.4 VS1-15, the PMC
   (skin, food) set: each spectrum kept only if it differs by at least :data:`MIN_DISTANCE` (max over
   wavelengths) from every training spectrum and every spectrum kept before it (the sets share samples).
@@ -42,13 +42,13 @@ QUICK_REFLECT_LIGHTS = ("A", "FL2", "FL11", "HPS", "LED-B3", "Mercury")
 
 
 def grid() -> np.ndarray:
-    from relight import spectral
+    from relight.methods import spectral
 
     return spectral.observer(CMFS)[0]
 
 
 def _stack(sds) -> np.ndarray:
-    from relight import spectral
+    from relight.methods import spectral
 
     g = grid()
     return np.stack([spectral.on_grid(sd.wavelengths, sd.values, g)[0] for sd in sds])
@@ -71,7 +71,7 @@ def _raw_set(name: str) -> np.ndarray:
 @functools.lru_cache(maxsize=2)
 def evaluation_sets(quick: bool = False) -> dict[str, np.ndarray]:
     """name -> reflectances (N, n), deduplicated against training and earlier sets."""
-    from relight import spectral
+    from relight.methods import spectral
 
     kept = [spectral.training_reflectances(CMFS)]
     out = {}
@@ -130,7 +130,7 @@ def narrow_lights() -> dict[str, object]:
 
 
 def truth(reflectances: np.ndarray, light, ws) -> np.ndarray:
-    """F_L(ρ): the project's spectral colour (relight.spectral.colours_under) of each reflectance under L."""
-    from relight import spectral
+    """F_L(ρ): the project's spectral colour (relight.methods.spectral.colours_under) of each reflectance under L."""
+    from relight.methods import spectral
 
     return spectral.colours_under(reflectances, spectral.light_on_grid(light, CMFS), ws, CMFS)

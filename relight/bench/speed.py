@@ -33,10 +33,10 @@ def best_of(fn, n: int) -> float:
 
 
 def _clear_pair_caches() -> None:
-    from relight import auto, spectral
+    from relight.methods import auto, spectral
 
-    spectral._FITS.clear()
-    auto._DECISIONS.clear()
+    spectral.FITS.clear()
+    auto.DECISIONS.clear()
 
 
 def machine() -> dict:

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..render import spectra
 from ..render.scene import scene as load_scene
-from . import formfactors, geometry, hemicube, solve
+from . import formfactors, hemicube, solve, subdivision
 
 CANDIDATE_BANDS = (3, 4, 5, 6, 8, 10, 13, 19, 25, 38, 76)
 
@@ -41,7 +41,7 @@ class Setup:
         self.light = light or self.scene.default_light
         size = size or (140.0 if name == "cornell" else 1.0)
         t = time.perf_counter()
-        self.patches = geometry.refine(self.scene, size, tol=tol, levels=levels)
+        self.patches = subdivision.refine(self.scene, size, tol=tol, levels=levels)
         log(f"{name}: {len(self.patches)} patches (mesh {size:g}, refine tol {tol:g})")
         b = bar(len(self.patches), f"form factors ({method})") if bar else None
         step = b.advance if b else None

@@ -1,9 +1,9 @@
-"""The compiled per-pixel loop of the Smits 1999 relight (see :mod:`relight.spectral`).
+"""The compiled per-pixel loop of the Smits 1999 relight (see :mod:`relight.methods.spectral`).
 
 One pass over interleaved (N, 3) rows: the pixel's reflectance estimate in linear Rec.709, Smits' three
 non-zero basis weights (smallest channel -> white, middle - smallest -> the secondary opposite the
 smallest channel, largest - middle -> the primary of the largest), and the relit colour
-``gain * c + D @ w``. It equals :func:`relight.spectral.smits_weights` followed by the matrix product,
+``gain * c + D @ w``. It equals :func:`relight.methods.spectral.smits_weights` followed by the matrix product,
 without the (N, 7) weights in memory. ``fastmath`` keeps IEEE NaN/Inf (as :mod:`relight.kernels`).
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numba
 
-from .kernels import FAST
+from ..kernels import FAST
 
 
 @numba.njit(parallel=True, fastmath=FAST, cache=True)

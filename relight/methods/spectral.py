@@ -11,10 +11,10 @@ so a perfect white reflector under L gives exactly L's RGB. Spectra (lights, ref
 interpolated linearly onto the observer's 1 nm grid and held constant beyond their ends, as
 :mod:`relight.illuminants` does.
 
-Methods registered (all need SPDs; per-pixel light maps are refused, as by the CAT methods):
+Methods (:data:`METHODS`; all need SPDs; per-pixel light maps are refused, as by the CAT methods):
 
 - ``spectral:smits1999`` — Smits (1999) reflectance recovery, per pixel (nonlinear, piecewise linear in
-  six hue cases): a numba loop (:mod:`relight.spectral_kernels`), numpy as the reference.
+  six hue cases): a numba loop (:mod:`relight.methods.spectral_kernels`), numpy as the reference.
 - ``spectral:mallett2019`` — Mallett & Yuksel (2019) spectral primary decomposition: a 3x3 matrix.
 - ``spectral-fit`` — the 3x3 matrix that best maps colours of measured reflectances under the old light
   to their colours under the new one (least squares in RGB, white preserved); ``spectral-fit:de2000``
@@ -30,8 +30,8 @@ import hashlib
 
 import numpy as np
 
-from .coefficients import resolve_cmfs
-from .methods import Context, Method, Plan, _global_only, register
+from ..coefficients import resolve_cmfs
+from .base import LRU, Context, Method, Plan, global_only
 
 #: Pixels processed at once by the per-pixel Smits kernel (bounds its temporaries to a few tens of MB).
 CHUNK = 1 << 18
@@ -111,7 +111,7 @@ def colours_under(reflectances: np.ndarray, spd: np.ndarray, space, cmfs: str) -
 
 
 def _need_spds(name: str, source, target) -> None:
-    _global_only(name, source, target)
+    global_only(name, source, target)
     for which, light in (("old", source), ("new", target)):
         if getattr(light, "sd", None) is None:
             raise ValueError(
@@ -119,7 +119,8 @@ def _need_spds(name: str, source, target) -> None:
             )
 
 
-def _spd_key(light, space, cmfs: str) -> tuple:
+def spd_key(light, space, cmfs: str) -> tuple:
+    """A hashable key of a light's SPD on the observer's grid, with the working space and observer."""
     digest = hashlib.sha1(np.ascontiguousarray(light_on_grid(light, cmfs)).tobytes()).hexdigest()
     return digest, space.name, np.ascontiguousarray(space.rgb_to_xyz, float).tobytes(), resolve_cmfs(cmfs)
 
@@ -134,7 +135,7 @@ def _rec709_to_xyz() -> np.ndarray:
     """Linear Rec.709/sRGB primaries, D65 (x 0.3127, y 0.3290) -> XYZ: the space both bases are defined in."""
     import colour
 
-    from .spaces import XYZ_D65
+    from ..spaces import XYZ_D65
 
     primaries = colour.models.RGB_COLOURSPACE_BT709.primaries
     return _readonly(colour.normalised_primary_matrix(primaries, colour.XYZ_to_xy(XYZ_D65)))
@@ -275,7 +276,8 @@ def fit_matrix(c_s: np.ndarray, c_t: np.ndarray, white_s=None, white_t=None) -> 
     return m
 
 
-_FITS: dict[tuple, np.ndarray] = {}
+#: Fitted matrices per (objective, old SPD, new SPD, space, observer): bounded, see :class:`~relight.methods.base.LRU`.
+FITS = LRU()
 
 
 def lab(rgb: np.ndarray, white_rgb: np.ndarray, space) -> np.ndarray:
@@ -307,8 +309,9 @@ def _spectral_fit(objective: str):
 
     def plan(source, target, ctx: Context) -> Plan:
         _need_spds(name, source, target)
-        key = (objective, _spd_key(source, ctx.space, ctx.cmfs), _spd_key(target, ctx.space, ctx.cmfs))
-        if key not in _FITS:
+        key = (objective, spd_key(source, ctx.space, ctx.cmfs), spd_key(target, ctx.space, ctx.cmfs))
+
+        def fit() -> np.ndarray:
             refl = training_reflectances(resolve_cmfs(ctx.cmfs))
             c_s = colours_under(refl, light_on_grid(source, ctx.cmfs), ctx.space, ctx.cmfs)
             c_t = colours_under(refl, light_on_grid(target, ctx.cmfs), ctx.space, ctx.cmfs)
@@ -316,48 +319,43 @@ def _spectral_fit(objective: str):
             m = fit_matrix(c_s, c_t, s, t)
             if objective == "de2000":
                 m = _fit_de2000(c_s, c_t, m, s, t, ctx.space)
-            _FITS[key] = _readonly(m)
+            return _readonly(m)
+
+        matrix = FITS.get(key, fit)
         what = "least squares in RGB" if objective == "rgb" else "least ΔE00²"
         return Plan(
             f"{name}: {what} over {len(training_reflectances(resolve_cmfs(ctx.cmfs)))} measured reflectances, "
             f"white preserved, from {source.name} to {target.name}",
-            matrix=_FITS[key],
+            matrix=matrix,
         )
 
     return plan
 
 
-register(
-    Method(
-        "spectral:smits1999",
-        "SPDs",
-        "Smits 1999 reflectance spectra per pixel (c/s in the working space), integrated under the new light",
-        _smits,
-    )
+SMITS1999 = Method(
+    "spectral:smits1999",
+    "SPDs",
+    "Smits 1999 reflectance spectra per pixel (c/s in the working space), integrated under the new light",
+    _smits,
 )
-register(
-    Method(
-        "spectral:mallett2019",
-        "SPDs",
-        "Mallett & Yuksel 2019 spectral primaries: 3x3 A_new A_old⁻¹ from the basis under each light",
-        _mallett,
-    )
+MALLETT2019 = Method(
+    "spectral:mallett2019",
+    "SPDs",
+    "Mallett & Yuksel 2019 spectral primaries: 3x3 A_new A_old⁻¹ from the basis under each light",
+    _mallett,
 )
-register(
-    Method(
-        "spectral-fit",
-        "SPDs",
-        "3x3 least-squares RGB fit over 238 measured reflectances under both lights, white preserved",
-        _spectral_fit("rgb"),
-    )
+SPECTRAL_FIT = Method(
+    "spectral-fit",
+    "SPDs",
+    "3x3 least-squares RGB fit over 238 measured reflectances under both lights, white preserved",
+    _spectral_fit("rgb"),
 )
-register(
-    Method(
-        "spectral-fit:de2000",
-        "SPDs",
-        "as spectral-fit, minimising CIEDE2000 (Lab relative to the new light) instead of RGB error",
-        _spectral_fit("de2000"),
-    )
+SPECTRAL_FIT_DE2000 = Method(
+    "spectral-fit:de2000",
+    "SPDs",
+    "as spectral-fit, minimising CIEDE2000 (Lab relative to the new light) instead of RGB error",
+    _spectral_fit("de2000"),
 )
+METHODS = (SMITS1999, MALLETT2019, SPECTRAL_FIT, SPECTRAL_FIT_DE2000)
 
 __all__ = ["colours_under", "fit_matrix", "smits_spectra", "smits_weights", "training_reflectances"]

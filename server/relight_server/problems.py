@@ -1,12 +1,22 @@
-"""RFC 9457 problem documents: every error the service answers is one of these, as application/problem+json."""
+"""RFC 9457 problem documents: every error the service answers is one of these, as application/problem+json.
+
+The type of a problem is the error's type, never its text: a :class:`relight.errors.RelightError`
+carries its problem type as ``kind`` (:func:`from_error`), and the errors only the service has (an
+empty body, a full queue, a wrong API key) are :class:`Problem`\\ s raised with their kind. :data:`KINDS`
+holds every kind of both; ``server/tests/test_problems.py`` checks that no error type of relight is
+missing from it.
+"""
 
 from __future__ import annotations
+
+from relight.errors import RelightError, safe_text
 
 PROBLEM_TYPE = "application/problem+json"
 BASE = "https://relight.invalid/problems/"  # a stable, documented identifier, not a page to fetch
 
 #: type slug -> (status, title). docs/server.md lists them; the OpenAPI schema names them per endpoint.
 KINDS = {
+    # the request (relight.errors.UsageError and its kinds, and the service's own)
     "bad-parameter": (400, "Bad parameter"),
     "unknown-name": (400, "Unknown illuminant, space, method or coefficients"),
     "empty-body": (400, "Empty body"),
@@ -16,24 +26,39 @@ KINDS = {
     "not-found": (404, "Not found"),
     "method-not-allowed": (405, "Method not allowed"),
     "request-timeout": (408, "Request body too slow"),
+    "output-exists": (409, "Output exists"),  # relight.errors.OutputExists: the service never names outputs
     "too-large": (413, "Too large"),
     "unsupported-format": (415, "Unsupported image format"),
+    # the file (relight.errors.InputError and its kinds)
     "unreadable-image": (422, "Unreadable image"),
+    "unsupported-image": (422, "Image relight cannot relight"),
     "not-exportable": (422, "No exact OCIO transform"),
+    # relight.errors.WriteError: the output is the server's own file, so what fails is writing this image
+    # (a structure the output format cannot hold); the server logs it, in case it is the disk
+    "write-failed": (422, "The relit image could not be written"),
+    # the service
     "internal": (500, "Internal error"),
     "overloaded": (503, "Service overloaded"),
     "timeout": (503, "Time limit exceeded"),
+    "service-fault": (503, "Service fault"),
 }
+
+#: Kinds answered with Connection: close: the body may be partly unread, so do not keep reading it.
+CLOSE_CONNECTION = frozenset(
+    {"too-large", "request-timeout", "unsupported-format", "empty-body", "bad-multipart", "incomplete-body"}
+)
 
 
 class Problem(Exception):
     """Raised anywhere in a request; the app turns it into the problem document."""
 
-    def __init__(self, kind: str, detail: str, *, headers: dict | None = None, **extra):
-        super().__init__(detail)
+    def __init__(self, kind: str, detail: object, *, headers: dict | None = None, **extra):
+        super().__init__(safe_text(detail))
+        if kind not in KINDS:
+            kind = "internal"
         self.kind = kind
         self.status, self.title = KINDS[kind]
-        self.detail = " ".join(str(detail).split())[:2000]
+        self.detail = safe_text(detail)
         self.headers = dict(headers or {})
         self.extra = extra
 
@@ -43,6 +68,11 @@ class Problem(Exception):
             doc["instance"] = instance
         doc.update(self.extra)
         return doc
+
+
+def from_error(exc: RelightError) -> Problem:
+    """The problem of a relight error: its type's ``kind``, its message as the detail."""
+    return Problem(getattr(exc, "kind", "internal"), str(exc) or type(exc).__name__)
 
 
 #: The JSON schema of a problem document (components/schemas/Problem in the OpenAPI document).

@@ -11,6 +11,8 @@ import argparse
 import os
 from dataclasses import dataclass, fields
 
+from relight.pool import cores
+
 ENV_PREFIX = "RELIGHT_SERVER_"
 API_KEY_ENV = "RELIGHT_SERVER_API_KEY"  # the bearer token; never a flag (it would show in `ps`)
 
@@ -48,11 +50,7 @@ def _positive_float(text) -> float:
 
 
 def _default_jobs() -> int:
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cores = os.cpu_count() or 1
-    return max(1, min(4, cores))
+    return max(1, min(4, cores()))
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The HTTP service against a real uvicorn server on 127.0.0.1 (a subprocess), spoken to with urllib/sockets."""
+"""The HTTP service against a real server on 127.0.0.1 (``relight serve`` in a subprocess; see conftest.py)."""
 
 from __future__ import annotations
 
@@ -10,94 +10,14 @@ import socket
 import subprocess
 import sys
 import time
-import urllib.error
-import urllib.request
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-pytest.importorskip("fastapi")
-pytest.importorskip("uvicorn")
 oiio = pytest.importorskip("OpenImageIO")
 
 PROBLEM = "application/problem+json"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    def __init__(self, tmp: Path, *flags: str, env: dict | None = None):
-        self.port = _free_port()
-        self.tmp = tmp
-        tmp.mkdir(parents=True, exist_ok=True)
-        environ = {**os.environ, "TMPDIR": str(tmp), **(env or {})}
-        environ.pop("RELIGHT_SERVER_API_KEY", None) if not env or "RELIGHT_SERVER_API_KEY" not in env else None
-        cmd = [sys.executable, "-m", "relight.server", "--port", str(self.port), "--log-level", "warning", *flags]
-        self.log = open(tmp.parent / f"server-{self.port}.log", "w")
-        self.proc = subprocess.Popen(cmd, env=environ, stdout=self.log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"server exited: {Path(self.log.name).read_text()}")
-            try:
-                if self.get("/healthz")[0] == 200:
-                    return
-            except OSError:
-                pass
-            time.sleep(0.2)
-        self.stop()
-        raise RuntimeError("server did not start")
-
-    def url(self, path: str) -> str:
-        return f"http://127.0.0.1:{self.port}{path}"
-
-    def request(self, method: str, path: str, body: bytes | None = None, headers: dict | None = None):
-        req = urllib.request.Request(self.url(path), data=body, method=method, headers=headers or {})
-        try:
-            with urllib.request.urlopen(req, timeout=60) as resp:
-                return resp.status, dict(resp.headers), resp.read()
-        except urllib.error.HTTPError as err:
-            return err.code, dict(err.headers), err.read()
-
-    def get(self, path: str, headers: dict | None = None):
-        return self.request("GET", path, headers=headers)
-
-    def post(self, path: str, body: bytes = b"", headers: dict | None = None):
-        return self.request("POST", path, body, {"Content-Type": "application/octet-stream", **(headers or {})})
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(20)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(5)
-        self.log.close()
-
-    def private_files(self, wait: float = 5.0) -> list[str]:
-        """Everything the server left in its private temp folders (after a response, the cleanup may lag)."""
-        deadline = time.monotonic() + wait
-        while True:
-            left = [str(p) for d in self.tmp.glob("relight-server-*") for p in d.rglob("*")]
-            if not left or time.monotonic() > deadline:
-                return left
-            time.sleep(0.05)
-
-
-LIMITS = ("--jobs", "1", "--queue", "0", "--max-body-mb", "4", "--max-pixels", "4000000", "--max-resolution", "4096")
-
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    s = Server(tmp_path_factory.mktemp("srv") / "tmp", *LIMITS)
-    yield s
-    s.stop()
-    assert not list(s.tmp.glob("relight-server-*")), "the private temp folder outlived the server"
 
 
 def write_exr(path: Path, pixels: np.ndarray, channels, formats) -> Path:
@@ -136,7 +56,7 @@ def read(path_or_bytes, tmp: Path | None = None):
     return buf.get_pixels(oiio.FLOAT), spec, attrs
 
 
-def assert_problem(resp, status: int, words: str = ""):
+def assert_problem(resp, status: int, words: str = "", kind: str | None = None) -> dict:
     code, headers, body = resp
     assert code == status, body
     ctype = {k.lower(): v for k, v in headers.items()}["content-type"]
@@ -144,6 +64,8 @@ def assert_problem(resp, status: int, words: str = ""):
     doc = json.loads(body)
     assert set(doc) >= {"type", "title", "status", "detail"} and doc["status"] == status
     assert words.lower() in doc["detail"].lower(), doc
+    if kind is not None:
+        assert doc["type"] == "https://relight.invalid/problems/" + kind, doc
     return doc
 
 
@@ -151,6 +73,7 @@ def assert_problem(resp, status: int, words: str = ""):
 
 
 LIGHTS = ("--from", "0.4,0.9,1.0", "--to", "1.0,0.9,0.1")
+RELIGHT = [sys.executable, "-c", "import sys; from relight.cli import main; sys.exit(main())"]
 
 
 def test_relight_equals_relight_apply_bit_for_bit(server, rgbaz, tmp_path):
@@ -158,7 +81,7 @@ def test_relight_equals_relight_apply_bit_for_bit(server, rgbaz, tmp_path):
     assert code == 200 and headers["content-type"] == "image/x-exr"
     cli = tmp_path / "cli.exr"
     res = subprocess.run(
-        [sys.executable, "-m", "relight.cli", "apply", str(rgbaz), "-o", str(cli), *LIGHTS],
+        [*RELIGHT, "apply", str(rgbaz), "-o", str(cli), *LIGHTS],
         capture_output=True,
         text=True,
         timeout=120,
@@ -212,7 +135,11 @@ def test_listings_and_export(server):
     assert code == 200 and b"<ProcessList" in clf and b"Matrix" in clf
     code, headers, z = server.post("/v1/ocio/export?from=D65&to=A&archive=true")
     assert code == 200 and headers["content-type"] == "application/zip" and z.startswith(b"PK")
-    assert_problem(server.post("/v1/ocio/export?from=D65&to=A&method=spectral:smits1999"), 422, "no exact")
+    code, headers, lmt = server.post("/v1/ocio/export?from=D65&to=A&space=ACEScg&lmt=true&name=D65_to_A")
+    assert code == 200 and b"ACES LMT" in lmt and headers["x-relight-look"] == "D65_to_A"
+    smits = server.post("/v1/ocio/export?from=D65&to=A&method=spectral:smits1999")
+    assert_problem(smits, 422, "no exact", kind="not-exportable")
+    assert_problem(server.post("/v1/ocio/export?from=D65&to=nowhere"), 400, "unknown illuminant", kind="unknown-name")
     schema = json.loads(server.get("/openapi.json")[2])
     assert "Problem" in schema["components"]["schemas"] and "/v1/relight" in schema["paths"]
     assert server.get("/docs")[0] == 200
@@ -235,25 +162,28 @@ def test_metrics(server):
 
 
 @pytest.mark.parametrize(
-    ("query", "status", "words"),
+    ("query", "words", "kind"),
     [
-        ("from=D65&to=nowhere", 400, "unknown illuminant"),
-        ("from=/etc/passwd&to=A", 400, "no SPD files"),
-        ("from=D65&to=A&method=magic", 400, "unknown method"),
-        ("from=D65&to=A&space=lin_x", 400, "unknown colour space"),
-        ("from=D65&to=A&input_space=nope", 400, "unknown colour space"),
-        ("from=D65&to=A&blend=abc", 400, "blend"),
-        ("from=D65&to=A&blend=nan", 400, "finite"),
-        ("from=D65&to=A&alpha=1,2", 400, "three"),
-        ("from=D65&to=A&alpha=0,0,1&blend=0.5", 400, "exclude"),
-        ("from=D65&to=A&format=gif", 400, "format"),
-        ("from=D65", 400, "to"),
-        ("from=0,0,0&to=A", 400, "black"),
-        ("from=D65&to=A&method=classical&blend=0.5", 400, "bilinear"),
+        ("from=D65&to=nowhere", "unknown illuminant", "unknown-name"),
+        ("from=/etc/passwd&to=A", "not accepted here", "bad-parameter"),
+        ("from=spd.csv&to=A", "not accepted here", "bad-parameter"),
+        ("from=D65&to=A&method=magic", "unknown method", "unknown-name"),
+        ("from=D65&to=A&space=lin_x", "unknown colour space", "unknown-name"),
+        ("from=D65&to=A&input_space=nope", "unknown input colour space", "unknown-name"),
+        ("from=D65&to=A&coefficients=nope", "nope", "unknown-name"),
+        ("from=D65&to=A&blend=abc", "blend", "bad-parameter"),
+        ("from=D65&to=A&blend=nan", "finite", "bad-parameter"),
+        ("from=D65&to=A&alpha=1,2", "three", "bad-parameter"),
+        ("from=D65&to=A&alpha=0,0,1&blend=0.5", "exclude", "bad-parameter"),
+        ("from=D65&to=A&format=gif", "format", "bad-parameter"),
+        ("from=D65", "to", "bad-parameter"),
+        ("from=0,0,0&to=A", "black", "bad-parameter"),
+        ("from=D65&to=99999K", "range", "bad-parameter"),
+        ("from=D65&to=A&method=classical&blend=0.5", "bilinear", "bad-parameter"),
     ],
 )
-def test_bad_parameters_are_400_problems(server, rgbaz, query, status, words):
-    assert_problem(server.post(f"/v1/relight?{query}", rgbaz.read_bytes()), status, words)
+def test_bad_parameters_are_400_problems_of_their_type(server, rgbaz, query, words, kind):
+    assert_problem(server.post(f"/v1/relight?{query}", rgbaz.read_bytes()), 400, words, kind)
 
 
 def _patched_window(tmp_path: Path, xmax: int, ymax: int) -> bytes:
@@ -275,7 +205,9 @@ def _corpus(tmp_path: Path, rgbaz: Path) -> dict:
         "truncated exr": (good[: len(good) // 2], 422, ""),
         "header only": (good[:400], 422, ""),
         "exr magic then garbage": (b"\x76\x2f\x31\x01" + os.urandom(2000), 422, ""),
-        "huge data window (bomb)": (_patched_window(tmp_path, 999_999, 999_999), 413, ""),
+        # OpenImageIO itself refuses a header claiming 5.7 TB in a 384-byte file: corrupt, not large
+        "huge data window (bomb)": (_patched_window(tmp_path, 999_999, 999_999), 422, "corrupt"),
+        "too wide": (_patched_window(tmp_path, 4999, 9), 413, "limit is 4096"),
         "too many pixels": (_patched_window(tmp_path, 3999, 3999), 413, "pixels"),
         "bmp renamed exr": (bmp.read_bytes(), 415, "allowed"),
         "text": (b"hello, this is not an image at all", 415, ""),
@@ -362,110 +294,131 @@ def test_queue_full_is_503_with_retry_after(server, rgbaz):
     assert 'relight_rejections_total{reason="overloaded"}' in server.get("/metrics")[2].decode()
 
 
-def test_pool_recovers_after_a_worker_is_killed(server, rgbaz):
+def _wait_gone(process, seconds: float = 10) -> None:
     psutil = pytest.importorskip("psutil")
-    workers = [p for p in psutil.Process(server.proc.pid).children() if "spawn_main" in " ".join(p.cmdline())]
-    assert len(workers) == 1
-    workers[0].kill()
-    deadline = time.monotonic() + 10
-    while workers[0].is_running() and workers[0].status() != psutil.STATUS_ZOMBIE:
+    deadline = time.monotonic() + seconds
+    while process.is_running() and process.status() != psutil.STATUS_ZOMBIE:
         assert time.monotonic() < deadline
         time.sleep(0.05)
+
+
+def test_pool_recovers_after_an_idle_worker_is_killed(server, rgbaz):
+    (worker,) = server.workers()
+    restarts = server.health()["worker_restarts"]
+    worker.kill()
+    _wait_gone(worker)
     code, _, _ = server.post("/v1/relight?from=D65&to=A", rgbaz.read_bytes())
     assert code == 200
-    health = json.loads(server.get("/healthz")[2])
-    assert health["workers"] == 1 and health["worker_restarts"] >= 1
+    health = server.health()
+    assert health["workers"] == 1 and health["worker_restarts"] >= restarts + 1
+    assert [w.pid for w in server.workers()] != [worker.pid]
     assert server.private_files() == []
 
 
-def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(tmp_path):
+def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(start_server, tmp_path):
     # a 2 MP frame through the per-pixel Smits relight takes seconds on 2 cores (the first call also
     # compiles its kernel); the limit is a fraction of that
     rng = np.random.default_rng(9)
     big = write_exr(tmp_path / "big.exr", rng.uniform(0, 1, (1080, 1920, 3)).astype(np.float32), "RGB", ["half"] * 3)
-    s = Server(tmp_path / "tmp", "--jobs", "1", "--timeout-s", "0.5")
-    try:
-        started = time.monotonic()
-        response = s.post("/v1/relight?from=D65&to=A&method=spectral:smits1999", big.read_bytes())
-        assert time.monotonic() - started < 30
-        assert_problem(response, 503)
-        health = json.loads(s.get("/healthz")[2])
-        assert health["workers"] == 1
-        assert s.private_files() == []
-    finally:
-        s.stop()
+    s = start_server("--jobs", "1", "--timeout-s", "0.5")
+    (worker,) = s.workers()
+    started = time.monotonic()
+    response = s.post("/v1/relight?from=D65&to=A&method=spectral:smits1999", big.read_bytes())
+    assert time.monotonic() - started < 30
+    assert_problem(response, 503, "time limit", kind="timeout")
+    assert int({k.lower(): v for k, v in response[1].items()}["retry-after"]) >= 1
+    _wait_gone(worker)
+    deadline = time.monotonic() + 30
+    while s.health()["workers"] != 1:  # the stopped worker's replacement
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    assert s.private_files() == []
 
 
-def test_a_worker_that_dies_mid_job_is_a_422_and_is_replaced(tmp_path):
-    # what a decoder crash (or the OOM killer) does: the worker vanishes while it works on the file
-    psutil = pytest.importorskip("psutil")
+def test_a_worker_killed_mid_job_is_a_503_service_fault_and_is_replaced(start_server, tmp_path):
+    # what a decoder crash or the OOM killer does: the worker vanishes while it works on the file.
+    # That is the machine's fault, not the request's: 503 with Retry-After, and the next request works.
     import threading
 
     rng = np.random.default_rng(3)
     big = write_exr(tmp_path / "big.exr", rng.uniform(0, 1, (1080, 1920, 3)).astype(np.float32), "RGB", ["half"] * 3)
-    s = Server(tmp_path / "tmp", "--jobs", "1", "--timeout-s", "60")
-    try:
-        (worker,) = [p for p in psutil.Process(s.proc.pid).children() if "spawn_main" in " ".join(p.cmdline())]
-        result = {}
-        job = threading.Thread(
-            target=lambda: result.update(
-                r=s.post("/v1/relight?from=D65&to=A&method=spectral:smits1999", big.read_bytes())
-            )
-        )
-        job.start()
-        deadline = time.monotonic() + 20
-        while worker.cpu_percent(interval=0.05) < 50:  # busy with the job
-            assert time.monotonic() < deadline
-        worker.kill()
-        job.join(60)
-        assert_problem(result["r"], 422, "crashed its worker")
-        health = json.loads(s.get("/healthz")[2])
-        assert health["worker_restarts"] >= 1 and health["workers"] == 1
-        assert s.post("/v1/relight?from=D65&to=A", big.read_bytes())[0] == 200
-        assert s.private_files() == []
-    finally:
-        s.stop()
+    s = start_server("--jobs", "1", "--timeout-s", "60")
+    (worker,) = s.workers()
+    result = {}
+    job = threading.Thread(
+        target=lambda: result.update(r=s.post("/v1/relight?from=D65&to=A&method=spectral:smits1999", big.read_bytes()))
+    )
+    job.start()
+    deadline = time.monotonic() + 20
+    while worker.cpu_percent(interval=0.05) < 50:  # busy with the job
+        assert time.monotonic() < deadline
+    worker.kill()
+    job.join(60)
+    assert_problem(result["r"], 503, "SIGKILL", kind="service-fault")
+    assert int({k.lower(): v for k, v in result["r"][1].items()}["retry-after"]) >= 1
+    assert s.post("/v1/relight?from=D65&to=A", big.read_bytes())[0] == 200
+    health = s.health()
+    assert health["worker_restarts"] >= 1 and health["workers"] == 1
+    assert s.private_files() == []
 
 
 def test_unknown_route_is_a_problem(server):
-    assert_problem(server.get("/nope"), 404)
-    assert_problem(server.get("/v1/relight"), 405)
+    assert_problem(server.get("/nope"), 404, kind="not-found")
+    assert_problem(server.get("/v1/relight"), 405, kind="method-not-allowed")
 
 
 # --- API key, and the command's refusal to bind beyond localhost without one --------------------------
 
 
-def test_api_key(tmp_path):
-    s = Server(tmp_path / "tmp", "--jobs", "1", env={"RELIGHT_SERVER_API_KEY": "s3cret"})
-    try:
-        assert_problem(s.get("/v1/methods"), 401)
-        assert_problem(s.get("/v1/methods", {"Authorization": "Bearer wrong"}), 401)
-        assert s.get("/v1/methods", {"Authorization": "Bearer s3cret"})[0] == 200
-        assert s.get("/healthz")[0] == 200
-    finally:
-        s.stop()
+def test_api_key(start_server):
+    s = start_server("--jobs", "1", env={"RELIGHT_SERVER_API_KEY": "s3cret"})
+    assert_problem(s.get("/v1/methods"), 401, kind="unauthorized")
+    assert_problem(s.get("/v1/methods", {"Authorization": "Bearer wrong"}), 401)
+    assert s.get("/v1/methods", {"Authorization": "Bearer s3cret"})[0] == 200
+    assert s.get("/healthz")[0] == 200
 
 
-def test_binding_beyond_localhost_needs_a_key():
-    env = {k: v for k, v in os.environ.items() if k != "RELIGHT_SERVER_API_KEY"}
+@pytest.mark.parametrize(
+    "command",
+    [
+        pytest.param(["relight", "serve"], id="relight serve"),
+        pytest.param(["relight-server"], id="relight-server"),
+        pytest.param([sys.executable, "-m", "relight_server"], id="python -m relight_server"),
+    ],
+)
+def test_the_commands_refuse_bad_flags_and_binding_beyond_localhost_without_a_key(command):
+    """The three ways to start the service, ``relight serve`` (the core command passes its arguments to
+    relight_server.cli.main) included: the same flags, variables, messages and exit codes."""
+    import shutil
+
+    if command[0] != sys.executable:  # the console scripts of this environment
+        found = shutil.which(command[0], path=os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"])
+        if found is None:
+            pytest.skip(f"{command[0]} is not installed here")
+        command = [found, *command[1:]]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RELIGHT_SERVER_")}
     res = subprocess.run(
-        [sys.executable, "-m", "relight.server", "--host", "0.0.0.0", "--port", "0"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=env,
+        [*command, "--host", "0.0.0.0", "--port", "0"], capture_output=True, text=True, timeout=60, env=env
     )
-    assert res.returncode == 2 and "RELIGHT_SERVER_API_KEY" in res.stderr
+    assert (
+        res.returncode == 2
+        and "relight: error: binding to 0.0.0.0" in res.stderr
+        and "RELIGHT_SERVER_API_KEY" in res.stderr
+    )
+    res = subprocess.run([*command, "--jobs", "0"], capture_output=True, text=True, timeout=60, env=env)
+    assert res.returncode == 2 and "relight: error: --jobs: must be 1 or more" in res.stderr
     res = subprocess.run(
-        [sys.executable, "-m", "relight.server", "--jobs", "0"], capture_output=True, text=True, timeout=60, env=env
+        [*command], capture_output=True, text=True, timeout=60, env={**env, "RELIGHT_SERVER_QUEUE": "x"}
     )
-    assert res.returncode == 2 and "--jobs" in res.stderr
+    assert res.returncode == 2 and "RELIGHT_SERVER_QUEUE" in res.stderr
+    res = subprocess.run([*command, "--help"], capture_output=True, text=True, timeout=60, env=env)
+    assert res.returncode == 0 and "--max-body-mb" in res.stdout and "RELIGHT_SERVER_MAX_BODY_MB" in res.stdout
 
 
 def test_limits_from_env_and_flags():
     import argparse
 
-    from relight.server import limits
+    from relight_server import limits
 
     parser = argparse.ArgumentParser()
     limits.add_arguments(parser)
@@ -476,10 +429,14 @@ def test_limits_from_env_and_flags():
         limits.from_sources(None, {"RELIGHT_SERVER_FORMATS": "gif"})
 
 
-def test_import_relight_does_not_load_the_server():
-    code = "import sys, relight, relight.server.commands; print('fastapi' in sys.modules, 'uvicorn' in sys.modules)"
+def test_imports_stay_light():
+    """``import relight`` never loads the service; the service's command loads FastAPI only to serve."""
+    code = (
+        "import sys, relight, relight.cli; a = [m in sys.modules for m in ('relight_server', 'fastapi', 'uvicorn')]; "
+        "import relight_server.cli; b = [m in sys.modules for m in ('fastapi', 'uvicorn', 'OpenImageIO')]; print(a, b)"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert res.stdout.strip() == "False False"
+    assert res.stdout.strip() == "[False, False, False] [False, False, False]"
 
 
 def test_schemathesis_finds_no_server_errors(server):

@@ -20,16 +20,22 @@ about half a second and it is not consistently better than ``spectral-fit`` on h
   ``bilinear`` (the matrix method that needs RGB only, and works per pixel).
 
 The choice and its reasons are the first words of the plan's description (``relight apply -v``).
+
+The registry (:mod:`relight.methods`) builds the method with :func:`make_method`, handing it the methods
+it may choose among; this module never looks methods up by itself.
 """
 
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from .methods import Context, Method, Plan, _is_map, fmt, get, register
+from . import spectral
+from .base import LRU, Context, Method, Plan, fmt, is_map
 
+#: The methods auto chooses among, cheapest first (names; :func:`make_method` is given the methods).
 CANDIDATES = ("classical", "bilinear", "cat:bradford", "spectral:mallett2019", "spectral-fit", "spectral:smits1999")
 #: The default tolerance: mean ΔE00 over the decision set.
 DEFAULT_TOLERANCE = 1.0
@@ -39,7 +45,9 @@ GAIN = 0.5
 NEAR_WHITE_UV = 0.005
 DECISION_SETS = ("ColorChecker N Ohta", "BabelColor Average")
 
-_DECISIONS: dict[tuple, tuple[str, str]] = {}
+#: (method, reason) per light pair, space, coefficients, tolerance and candidates: bounded, see
+#: :class:`~relight.methods.base.LRU`.
+DECISIONS = LRU()
 
 
 @functools.lru_cache(maxsize=4)
@@ -47,11 +55,9 @@ def decision_reflectances(cmfs: str):
     """The 48 reflectances (48, n) auto evaluates candidates on, on the observer's grid."""
     import colour
 
-    from .spectral import observer, on_grid
-
-    grid, _ = observer(cmfs)
+    grid, _ = spectral.observer(cmfs)
     rows = [
-        on_grid(sd.wavelengths, sd.values, grid)[0]
+        spectral.on_grid(sd.wavelengths, sd.values, grid)[0]
         for s in DECISION_SETS
         for sd in colour.SDS_COLOURCHECKERS[s].values()
     ]
@@ -71,7 +77,7 @@ def _rule(source, target, ctx: Context) -> tuple[str, str]:
     s, t = _uv(source.rgb, ctx.space), _uv(target.rgb, ctx.space)
     from_white = max(np.linalg.norm(s - white), np.linalg.norm(t - white))
     between = np.linalg.norm(s - t)
-    why = "light maps" if (_is_map(source) or _is_map(target)) else "no SPD for both lights"
+    why = "light maps" if (is_map(source) or is_map(target)) else "no SPD for both lights"
     if np.isfinite(from_white) and from_white <= NEAR_WHITE_UV:
         return "classical", f"{why}; both lights within Δu'v' {from_white:.4f} <= {NEAR_WHITE_UV} of white"
     if np.isfinite(between) and between <= NEAR_WHITE_UV:
@@ -79,11 +85,9 @@ def _rule(source, target, ctx: Context) -> tuple[str, str]:
     return "bilinear", f"{why}; lights away from white (Δu'v' up to {from_white:.3f}): the RGB matrix method"
 
 
-def expected_errors(source, target, ctx: Context) -> dict[str, float]:
+def expected_errors(source, target, ctx: Context, candidates: Sequence[Method]) -> dict[str, float]:
     """Mean ΔE00 of each candidate over the decision set for this light pair (inf where it cannot plan)."""
     import colour
-
-    from . import spectral
 
     refl = decision_reflectances(ctx.cmfs)
     c_s = spectral.colours_under(refl, spectral.light_on_grid(source, ctx.cmfs), ctx.space, ctx.cmfs)
@@ -91,9 +95,10 @@ def expected_errors(source, target, ctx: Context) -> dict[str, float]:
     lab_t = spectral.lab(c_t, target.rgb, ctx.space)
     eval_ctx = Context(ctx.space, ctx.coefficients, ctx.threshold, ctx.cmfs, {"kernel": "numpy"})
     errors = {}
-    for name in CANDIDATES:
+    for method in candidates:
+        name = method.name
         try:
-            plan = get(name).plan(source, target, eval_ctx)
+            plan = method.plan(source, target, eval_ctx)
         except ValueError:
             errors[name] = float("inf")
             continue
@@ -105,7 +110,7 @@ def expected_errors(source, target, ctx: Context) -> dict[str, float]:
 
 
 def choose(errors: dict[str, float], tolerance: float) -> tuple[str, str]:
-    """(method, reason) from candidates' expected errors, in the order of :data:`CANDIDATES`."""
+    """(method, reason) from candidates' expected errors, cheapest first (the order of :data:`CANDIDATES`)."""
     table = ", ".join(f"{n} {e:.2f}" for n, e in errors.items())
     for name, err in errors.items():
         if err <= tolerance:
@@ -120,45 +125,54 @@ def choose(errors: dict[str, float], tolerance: float) -> tuple[str, str]:
     return "bilinear", f"no candidate could plan ({table})"  # pragma: no cover
 
 
-def decide(source, target, ctx: Context) -> tuple[str, str]:
-    """(method, reason) for this light pair; cached per pair of SPDs, space, coefficients and tolerance."""
+def decide(source, target, ctx: Context, candidates: Sequence[Method]) -> tuple[str, str]:
+    """(method, reason) for this light pair; cached per pair of SPDs, space, coefficients, tolerance and
+    candidates (:data:`DECISIONS`)."""
     tolerance = float(ctx.options.get("tolerance", DEFAULT_TOLERANCE))
-    if _is_map(source) or _is_map(target) or source.sd is None or target.sd is None:
+    if is_map(source) or is_map(target) or source.sd is None or target.sd is None:
         return _rule(source, target, ctx)
-    from .spectral import _spd_key
-
     k = ctx.coefficients
     key = (
-        _spd_key(source, ctx.space, ctx.cmfs),
-        _spd_key(target, ctx.space, ctx.cmfs),
+        spectral.spd_key(source, ctx.space, ctx.cmfs),
+        spectral.spd_key(target, ctx.space, ctx.cmfs),
         None if k is None else k.K.tobytes(),
         ctx.threshold,
         tolerance,
-    )
-    if key not in _DECISIONS:
-        name, why = choose(expected_errors(source, target, ctx), tolerance)
-        _DECISIONS[key] = (name, f"{why} over {len(decision_reflectances(ctx.cmfs))} ColorChecker reflectances")
-    return _DECISIONS[key]
-
-
-def _auto(source, target, ctx: Context) -> Plan:
-    name, why = decide(source, target, ctx)
-    plan = get(name).plan(source, target, ctx)
-    return Plan(
-        f"auto chose {name}: {why}; {plan.description}",
-        matrix=plan.matrix,
-        per_pixel=plan.per_pixel,
-        warnings=plan.warnings,
+        tuple(m.name for m in candidates),
     )
 
+    def decision() -> tuple[str, str]:
+        name, why = choose(expected_errors(source, target, ctx, candidates), tolerance)
+        return name, f"{why} over {len(decision_reflectances(ctx.cmfs))} ColorChecker reflectances"
 
-register(
-    Method(
+    return DECISIONS.get(key, decision)
+
+
+def make_method(methods: Iterable[Method]) -> Method:
+    """The ``auto`` method, choosing among the :data:`CANDIDATES` taken from ``methods`` (by name)."""
+    by_name = {m.name: m for m in methods}
+    missing = [n for n in CANDIDATES if n not in by_name]
+    if missing:
+        raise ValueError(f"auto needs the candidate methods {', '.join(missing)}")
+    candidates = tuple(by_name[n] for n in CANDIDATES)
+    by_name = {m.name: m for m in candidates}
+
+    def plan_auto(source, target, ctx: Context) -> Plan:
+        name, why = decide(source, target, ctx, candidates)
+        plan = by_name[name].plan(source, target, ctx)
+        return Plan(
+            f"auto chose {name}: {why}; {plan.description}",
+            matrix=plan.matrix,
+            per_pixel=plan.per_pixel,
+            warnings=plan.warnings,
+        )
+
+    return Method(
         "auto",
         "RGB",
         "the cheapest method whose expected ΔE00 is below a tolerance for these lights (SPDs used when known)",
-        _auto,
+        plan_auto,
     )
-)
 
-__all__ = ["CANDIDATES", "choose", "decide", "expected_errors", "fmt"]
+
+__all__ = ["CANDIDATES", "choose", "decide", "expected_errors", "fmt", "make_method"]

@@ -1,0 +1,234 @@
+"""Every argparse table of the ``relight`` command, and the one ``r,g,b`` argument type.
+
+Building the parser imports only the command modules of this package, which import nothing heavy at
+module level: ``relight --help`` stays instant. Each subcommand's ``run`` is a function of
+:mod:`relight.cli` that turns the parsed arguments into a call of a front's plain function.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from .argtypes import Parser, rgb_triple
+from .bench import cmd_bench
+from .example import cmd_example
+from .files import cmd_apply, cmd_info
+from .listings import cmd_coefficients, cmd_illuminants, cmd_methods
+from .ocio import cmd_export, cmd_spaces
+from .scenes import cmd_radiosity, cmd_render
+from .serve import HELP as SERVE_HELP
+from .serve import cmd_serve
+
+DEBUG_HELP = "show the traceback of an error"
+CONFIG_HELP = "an OCIO config file (default: OCIO's built-in studio config)"
+
+
+def _bilinear_controls(p, prefix: str = "") -> None:
+    control = p.add_mutually_exclusive_group()
+    control.add_argument("--alpha", type=rgb_triple, help=f"{prefix}energy transferred to r,g,b (section 6)")
+    control.add_argument("--blend", type=float, help=f"{prefix}0 = classical, 1 = native coefficients")
+
+
+def _coefficients(sub) -> None:
+    p = sub.add_parser("coefficients", help="print the 27 bilinear coefficients of a working space")
+    p.add_argument(
+        "--space",
+        default="lin_rec709",
+        help="working space of the OCIO config, or a preset (iso_rgb_rr5227, classical); default lin_rec709",
+    )
+    p.add_argument("--cmfs", default="1931", help="CIE observer: 1931 (2°, default), 1964 (10°), 2015 (2°)")
+    p.add_argument(
+        "--white",
+        default="D65",
+        help="white whose SPD weights the inner products: D65 "
+        "(default; the white of the config's spaces) or E (the paper's unweighted form)",
+    )
+    p.add_argument("--config", help=CONFIG_HELP)
+    control = p.add_mutually_exclusive_group()
+    control.add_argument("--alpha", type=rgb_triple, help="energy transferred to r,g,b (section 6), e.g. 0,0,1")
+    control.add_argument("--blend", type=float, help="0 = classical product, 1 = these coefficients")
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--json", action="store_true", help="print the coefficients as JSON")
+    out.add_argument("--compare", metavar="OTHER", help="entry-by-entry table against another space or preset")
+    p.set_defaults(run=cmd_coefficients)
+
+
+def _apply(sub) -> None:
+    p = sub.add_parser(
+        "apply",
+        help="relight image files from one illuminant to another",
+        description="Relight one file, several files into a folder, or a frame sequence (shot.####.exr).",
+        epilog="exit status: 0 ok, 1 a file failed, 2 a usage error. Patterns: shot.####.exr or shot.%%04d.exr "
+        "(the frame number, zero-padded to the number of #); without --frames a pattern means the frames on disk.",
+    )
+    p.add_argument("inputs", nargs="+", metavar="input", help="image file (EXR, HDR, TIFF, PNG, JPEG) or frame pattern")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="output file; with several inputs a folder (ending in /) or an output frame pattern",
+    )
+    p.add_argument("--frames", help="frames of an input pattern: 1001-1100, 1001-1100x2, 1,5,7-9")
+    p.add_argument("--from", dest="source", required=True, help="old illuminant: r,g,b, a name, 3200K, SPD CSV, map")
+    p.add_argument("--to", dest="target", required=True, help="new illuminant, same forms as --from")
+    p.add_argument("--space", default="lin_rec709", help="working space (default lin_rec709)")
+    p.add_argument("--input-space", help="the file's colour space (default: from its metadata)")
+    p.add_argument("--method", default="bilinear", help="see `relight methods` (default bilinear)")
+    p.add_argument("--coefficients", help="bilinear coefficients preset, e.g. iso_rgb_rr5227 (default: computed)")
+    p.add_argument("--config", help=CONFIG_HELP)
+    _bilinear_controls(p, "bilinear: ")
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    p.add_argument("--skip-existing", action="store_true", help="leave frames whose output exists (counted skipped)")
+    p.add_argument("-j", "--jobs", type=int, default=1, help="frames relit in parallel processes (0: one per core)")
+    p.add_argument("--fail-fast", action="store_true", help="stop a batch at the first failed frame")
+    p.add_argument(
+        "--scheduler",
+        metavar="dask|ADDRESS",
+        help="run the frames on Dask: 'dask' starts a local cluster of --jobs workers, tcp://HOST:8786 uses a "
+        "running scheduler (needs relight[dask])",
+    )
+    p.add_argument(
+        "--no-manifest",
+        action="store_true",
+        help="keep no .relight-manifest.jsonl in a batch's output folder (by default a rerun skips the "
+        "frames it has done with the same parameters and unchanged input)",
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress, only errors and the summary")
+    p.add_argument("-v", "--verbose", action="store_true", help="say what was detected and planned")
+    p.set_defaults(run=cmd_apply)
+
+
+def _info_and_listings(sub) -> None:
+    p = sub.add_parser("info", help="show an image's parts, channels and detected colour space")
+    p.add_argument("input")
+    p.add_argument("--input-space", help=argparse.SUPPRESS)
+    p.set_defaults(run=cmd_info)
+    sub.add_parser("methods", help="list the relight methods and what each needs").set_defaults(run=cmd_methods)
+    sub.add_parser("illuminants", help="list the illuminant names").set_defaults(run=cmd_illuminants)
+
+
+def _example(sub) -> None:
+    from ..example import DEFAULT_DIR, EXR_NAME, SHEET_NAME, SOURCE, TARGET, triple_text  # constants only
+
+    source, target = triple_text(SOURCE), triple_text(TARGET)
+    p = sub.add_parser(
+        "example",
+        help="relight the bundled HDR photograph from blue sky to yellow and write a comparison sheet",
+        description="Relight the bundled photograph (OpenEXR sample MtTamWest, BSD-3-Clause) from blue sky "
+        f"{source} to yellow {target} (paper, section 7.2): writes DIR/{EXR_NAME} "
+        f"(as `relight apply` would) and DIR/{SHEET_NAME} (original | classical | bilinear | CAT16 | "
+        "ΔE00 bilinear vs classical).",
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        default=DEFAULT_DIR,
+        metavar="DIR",
+        help=f"output folder (default ./{DEFAULT_DIR})",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
+    p.add_argument(
+        "--panel-width",
+        type=int,
+        default=None,
+        metavar="PX",
+        help="width of each sheet panel in pixels (default: the image's, 607)",
+    )
+    p.set_defaults(run=cmd_example)
+
+
+def _ocio(sub) -> None:
+    p = sub.add_parser("ocio", help="export relights as OCIO looks and CLF files; list a config's working spaces")
+    osub = p.add_subparsers(dest="ocio_command", required=True, parser_class=type(p))
+
+    e = osub.add_parser(
+        "export",
+        help="write CLF files, ACES LMTs and an OCIO config with one Look per relight",
+        description="Each relight is one exact 3x3 matrix in its working space. Repeat --from/--to (and --name) "
+        "for several relights in one config, or list them in a --preset JSON/YAML file.",
+    )
+    e.add_argument("--from", dest="source", action="append", help="old illuminant: r,g,b, a name, 3200K, SPD CSV")
+    e.add_argument("--to", dest="target", action="append", help="new illuminant, same forms as --from")
+    e.add_argument("--space", default="lin_rec709", help="working space (default lin_rec709)")
+    e.add_argument("--method", default="bilinear", help="a matrix method, see `relight methods` (default bilinear)")
+    e.add_argument("--coefficients", help="bilinear coefficients preset, e.g. iso_rgb_rr5227 (default: computed)")
+    _bilinear_controls(e, "bilinear: ")
+    e.add_argument("--config", help="the OCIO config to extend (default: the built-in studio config for OCIO 2.1)")
+    e.add_argument("--name", action="append", help="look name (letters, digits, _ . -), one per --from/--to")
+    e.add_argument("--preset", help="a JSON or YAML list of relights: {from, to, space, method, name, ...}")
+    e.add_argument("--preview-view", action="store_true", help="add a view per look to the default display")
+    e.add_argument("--no-archive", action="store_true", help="do not write the .ocioz archive")
+    e.add_argument("--overwrite", action="store_true", help="write into a non-empty output folder")
+    e.add_argument("-o", "--output", required=True, help="output folder")
+    e.set_defaults(run=cmd_export)
+
+    s = osub.add_parser("spaces", help="list a config's working spaces, roles and RGB->XYZ matrices")
+    s.add_argument("--config", help=CONFIG_HELP)
+    s.add_argument("--json", action="store_true", help="print JSON")
+    s.set_defaults(run=cmd_spaces)
+
+
+def _scene_options(p, default_scene: str) -> None:
+    p.add_argument("scene", nargs="?", default=default_scene, choices=("cornell", "lounge"))
+    p.add_argument("-o", "--output", required=True, help="EXR to write (the chosen method's image)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    p.add_argument("--method", default="bilinear", choices=("classical", "bilinear", "spectral"))
+    p.add_argument("--space", default="lin_rec709", help="working space or preset of the coefficients")
+    p.add_argument("--alpha", type=rgb_triple, help="transfer to r,g,b (section 6), e.g. 0,0,1 for fig. 6")
+    p.add_argument("--bands", type=int, default=76, help="spectral bands of the reference (1..76, default 76)")
+    p.add_argument("--sheet", help="also write the classical | bilinear | spectral | dE00 sheet to this PNG")
+    p.add_argument("--width", type=int, default=400)
+    p.add_argument("--height", type=int, default=400)
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress, only the statistics and errors")
+
+
+def _scenes(sub) -> None:
+    p = sub.add_parser("render", help="direct lighting of the Cornell box with shadows (paper fig. 4)")
+    _scene_options(p, "cornell")
+    p.add_argument("--light", default="white", choices=("white", "cyan", "cornell"))
+    p.add_argument("--light-samples", type=int, default=4, help="area-light samples per side (default 4)")
+    p.set_defaults(run=cmd_render)
+
+    p = sub.add_parser("radiosity", help="progressive radiosity, classical vs bilinear vs spectral (fig. 5)")
+    _scene_options(p, "lounge")
+    p.add_argument("--light", default=None, choices=("white", "cyan", "cornell"))
+    p.add_argument("--mesh", type=float, help="initial patch size in scene units (cornell mm, lounge m)")
+    p.add_argument("--tol", type=float, default=1.0, help="subdivision tolerance on direct irradiance (default 1)")
+    p.add_argument("--threshold", type=float, default=1e-4, help="stop when unshot power < this x emitted")
+    p.add_argument("--form-factors", default="hemicube", choices=("hemicube", "analytic"))
+    p.set_defaults(run=cmd_radiosity)
+
+
+def _bench(sub) -> None:
+    p = sub.add_parser(
+        "bench",
+        help="speed against accuracy of every method, and where each breaks down (JSON, CSV, PNG)",
+        description="Accuracy against spectral ground truth (reflection and relighting), speed on a 4K image, "
+        "a stability study and the speed/error chart. Needs matplotlib (relight[bench]).",
+    )
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for bench.json, *.csv, *.png")
+    p.add_argument("--quick", action="store_true", help="small image and a subset of sets (under a minute)")
+    p.set_defaults(run=cmd_bench)
+
+
+def _serve(sub) -> None:
+    # A pass-through: `relight serve ARGS...` is relight_server.cli.main(ARGS), --help included (see serve.py).
+    p = sub.add_parser("serve", help=SERVE_HELP, add_help=False)
+    p.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    p.set_defaults(run=cmd_serve)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(
+        prog="relight",
+        description="Colour reflection and relighting with bilinear colour operators.",
+        epilog="exit status: 0 ok, 1 failure (a file could not be read or written), 2 usage error",
+    )
+    parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for add in (_coefficients, _apply, _info_and_listings, _example, _ocio, _scenes, _bench, _serve):
+        add(sub)
+    for name, command in sub.choices.items():  # --debug before or after the subcommand
+        if name != "serve":  # its arguments are the service's own
+            command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=DEBUG_HELP)
+    return parser

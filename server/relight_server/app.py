@@ -1,0 +1,420 @@
+"""The FastAPI app of the relight service: see docs/server.md for the endpoints, limits and errors.
+
+``create_app(limits, api_key)`` builds it. Each endpoint is a thin translation: its query parameters
+become one :class:`relight.request.RelightRequest`, checked by :meth:`~relight.request.RelightRequest.checked`
+(``files=False``: a request never names a file the server would open); the image work runs in the
+worker processes (:mod:`relight_server.workers`, :mod:`relight_server.jobs`). Every error is a problem
+document whose type is the error's type (:mod:`relight_server.problems`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import functools
+import hmac
+import os
+import shutil
+import tempfile
+import time
+import traceback
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, FastAPI, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import FileResponse, JSONResponse, Response
+from starlette.background import BackgroundTask
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from relight.errors import RelightError
+from relight.request import RelightRequest, parse_rgb
+
+from . import jobs
+from .limits import Limits
+from .metrics import Metrics, MetricsMiddleware
+from .problems import CLOSE_CONNECTION, PROBLEM_TYPE, SCHEMA, Problem, from_error, openapi_responses
+from .uploads import FORMATS, IMAGE_TYPES, Upload, receive_image
+from .workers import Workers
+
+# --- the request ------------------------------------------------------------------------------------
+
+Text = Annotated[str, Query(max_length=200)]
+OptionalText = Annotated[str | None, Query(max_length=200)]
+Source = Annotated[str, Query(alias="from", max_length=200, description="old illuminant: r,g,b, name, 3200K")]
+Target = Annotated[str, Query(alias="to", max_length=200, description="new illuminant, same forms")]
+
+
+def relight_request(source, target, space, method, input_space, coefficients, alpha, blend) -> RelightRequest:
+    """The checked request of /v1/relight and /v1/ocio/export; a typed UsageError names the bad parameter."""
+    return RelightRequest(
+        source,
+        target,
+        space=space,
+        method=method,
+        input_space=input_space,
+        coefficients=coefficients,
+        alpha=parse_rgb(alpha, "alpha") if alpha is not None else None,
+        blend=blend,
+    ).checked(files=False)
+
+
+class Service:
+    """What the endpoints share: the limits, the key, the metrics, the workers and the private folder."""
+
+    def __init__(self, limits: Limits, api_key: str | None):
+        self.limits = limits
+        self.api_key = api_key
+        self.metrics = Metrics()
+        self.workers: Workers | None = None
+        self.root: str | None = None
+
+    def authorise(self, request: Request) -> None:
+        if self.api_key is None:
+            return
+        scheme, _, token = request.headers.get("authorization", "").partition(" ")
+        if scheme.lower() != "bearer" or not hmac.compare_digest(token.strip().encode(), self.api_key.encode()):
+            self.metrics.reject("unauthorized")
+            raise Problem("unauthorized", "send Authorization: Bearer <key>", headers={"WWW-Authenticate": "Bearer"})
+
+    async def request(self, *params) -> RelightRequest:
+        return await asyncio.get_running_loop().run_in_executor(None, relight_request, *params)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(self, app):
+        self.root = tempfile.mkdtemp(prefix="relight-server-")
+        os.chmod(self.root, 0o700)
+        self.workers = self.metrics.pool = Workers(self.limits)
+        try:
+            loop = asyncio.get_running_loop()
+            await asyncio.gather(self.workers.start(), loop.run_in_executor(None, _warm_parent))
+            yield
+        finally:
+            await self.workers.close()
+            shutil.rmtree(self.root, ignore_errors=True)
+
+
+def _service(request: Request) -> Service:
+    return request.app.state.service
+
+
+# --- endpoints --------------------------------------------------------------------------------------
+
+RELIGHT_ERRORS = (
+    "bad-parameter",
+    "unknown-name",
+    "empty-body",
+    "bad-multipart",
+    "incomplete-body",
+    "unauthorized",
+    "request-timeout",
+    "too-large",
+    "unsupported-format",
+    "unreadable-image",
+    "unsupported-image",
+    "write-failed",
+    "overloaded",
+    "timeout",
+    "service-fault",
+)
+EXPORT_ERRORS = (
+    "bad-parameter",
+    "unknown-name",
+    "unauthorized",
+    "not-exportable",
+    "overloaded",
+    "timeout",
+    "service-fault",
+)
+
+_IMAGE_BODY = {
+    "required": True,
+    "description": "The image: the raw file as the body (any of the content types below; the format is "
+    "chosen by the file's magic bytes, not the type or a name), or a multipart/form-data part named `file`.",
+    "content": {
+        **{t: {"schema": {"type": "string", "format": "binary"}} for t in ["application/octet-stream", *IMAGE_TYPES]},
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "properties": {"file": {"type": "string", "format": "binary"}},
+                "required": ["file"],
+            }
+        },
+    },
+}
+
+router = APIRouter()
+
+
+@router.post(
+    "/v1/relight",
+    summary="Relight an image",
+    description="The image goes in as the body; the relit file comes back, as `relight apply` writes it: "
+    "every part and layer relit, alpha and other channels copied bit for bit, channel names, pixel types "
+    "and metadata kept (plus relight:* attributes and the new colorInteropID).",
+    responses={
+        200: {
+            "description": "The relit image.",
+            "content": {t: {"schema": {"type": "string", "format": "binary"}} for t in IMAGE_TYPES},
+        },
+        **openapi_responses(*RELIGHT_ERRORS),
+    },
+    openapi_extra={"requestBody": _IMAGE_BODY},
+    response_class=Response,
+)
+async def relight_endpoint(
+    request: Request,
+    source: Source,
+    target: Target,
+    space: Text = "lin_rec709",
+    method: Text = "bilinear",
+    input_space: OptionalText = None,
+    coefficients: OptionalText = None,
+    alpha: OptionalText = None,
+    blend: float | None = None,
+    format: Annotated[Literal["exr", "input"], Query(description="exr (default), or the input's own format")] = "exr",
+    pixel_type: Annotated[
+        Literal["input", "half", "float"],
+        Query(description="input (default: each channel as in the input), or half/float for every float channel"),
+    ] = "input",
+):
+    service = _service(request)
+    deadline = time.monotonic() + service.limits.timeout_s
+    service.authorise(request)
+    relight = await service.request(source, target, space, method, input_space, coefficients, alpha, blend)
+    with service.workers.admit():
+        upload = Upload(service.root)
+        try:
+            await receive_image(request, upload, service.limits, deadline)
+            out_format = "openexr" if format == "exr" else upload.format
+            if pixel_type != "input" and out_format not in ("openexr", "tiff"):
+                raise Problem("bad-parameter", f"pixel_type {pixel_type} needs EXR or TIFF output, not {out_format}")
+            _, ext, content_type = FORMATS[out_format]
+            output = os.path.join(upload.folder, "out" + ext)
+            convert = None if pixel_type == "input" else pixel_type
+            result = await service.workers.run(
+                jobs.relight_job, upload.source, output, upload.format, relight, convert, deadline=deadline
+            )
+        except BaseException:
+            upload.remove()
+            raise
+    headers = {"Content-Disposition": f'attachment; filename="relit{ext}"'}
+    if result.get("warnings"):
+        headers["X-Relight-Warnings"] = " | ".join(result["warnings"])[:1000].encode("ascii", "replace").decode()
+    return FileResponse(output, media_type=content_type, headers=headers, background=BackgroundTask(upload.remove))
+
+
+@router.post(
+    "/v1/ocio/export",
+    summary="Export a relight as CLF or an .ocioz config",
+    description="The relight's 3x3 matrix as a CLF file (working space; `lmt=true`: the ACES LMT variant), "
+    "or with `archive=true` an .ocioz archive of the built-in studio config with one Look.",
+    responses={
+        200: {
+            "description": "The CLF file, or the .ocioz archive.",
+            "content": {
+                "application/xml": {"schema": {"type": "string"}},
+                "application/zip": {"schema": {"type": "string", "format": "binary"}},
+            },
+        },
+        **openapi_responses(*EXPORT_ERRORS),
+    },
+    response_class=Response,
+)
+async def export_endpoint(
+    request: Request,
+    source: Source,
+    target: Target,
+    space: Text = "lin_rec709",
+    method: Text = "bilinear",
+    coefficients: OptionalText = None,
+    alpha: OptionalText = None,
+    blend: float | None = None,
+    name: Annotated[str | None, Query(max_length=100, pattern=r"^[A-Za-z0-9_.][A-Za-z0-9_.\-]*$")] = None,
+    archive: bool = False,
+    lmt: bool = False,
+):
+    service = _service(request)
+    deadline = time.monotonic() + service.limits.timeout_s
+    service.authorise(request)
+    relight = await service.request(source, target, space, method, None, coefficients, alpha, blend)
+    with service.workers.admit():
+        folder = Upload(service.root)
+        try:
+            result = await service.workers.run(
+                jobs.export_job, relight, name, archive, lmt, folder.folder, deadline=deadline
+            )
+        finally:
+            folder.remove()
+    media = "application/zip" if archive else "application/xml"
+    headers = {"Content-Disposition": f'attachment; filename="{result["name"]}"', "X-Relight-Look": result["look"]}
+    return Response(result["data"], media_type=media, headers=headers)
+
+
+@router.get("/v1/methods", summary="The relight methods", responses=openapi_responses("unauthorized"))
+async def methods_endpoint(request: Request) -> list[dict]:
+    _service(request).authorise(request)
+    import relight
+
+    return [{"name": m.name, "needs": m.needs, "summary": m.summary} for m in relight.methods()]
+
+
+@router.get(
+    "/v1/spaces", summary="The working spaces of the built-in OCIO config", responses=openapi_responses("unauthorized")
+)
+async def spaces_endpoint(request: Request) -> list[str]:
+    _service(request).authorise(request)
+    return _spaces()
+
+
+@router.get("/v1/illuminants", summary="The illuminant names", responses=openapi_responses("unauthorized"))
+async def illuminants_endpoint(request: Request) -> list[str]:
+    _service(request).authorise(request)
+    return _names()
+
+
+@router.get("/healthz", summary="Liveness and worker state")
+async def healthz(request: Request) -> dict:
+    service = _service(request)
+    workers = service.workers
+    alive = workers.alive() if workers else 0
+    return {
+        "status": "ok" if alive else "degraded",
+        "workers": alive,
+        "jobs": service.limits.jobs,
+        "running": workers.running if workers else 0,
+        "queued": workers.queued if workers else 0,
+        "worker_restarts": workers.restarts if workers else 0,
+    }
+
+
+@router.get(
+    "/metrics",
+    summary="Prometheus metrics (text format 0.0.4)",
+    response_class=Response,
+    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}, **openapi_responses("unauthorized")},
+)
+async def metrics_endpoint(request: Request):
+    service = _service(request)
+    service.authorise(request)
+    return Response(service.metrics.render(), media_type="text/plain; version=0.0.4; charset=utf-8")
+
+
+# --- errors -----------------------------------------------------------------------------------------
+
+_REJECTIONS = ("too-large", "overloaded", "timeout", "unsupported-format", "request-timeout")
+
+
+async def problem_handler(request: Request, exc: Problem):
+    service = _service(request)
+    if exc.kind in _REJECTIONS:
+        service.metrics.reject(exc.kind)
+    headers = dict(exc.headers)
+    if exc.kind in CLOSE_CONNECTION:
+        headers["Connection"] = "close"  # the body may be partly unread: do not keep reading it
+    if exc.status == 503:
+        headers.setdefault("Retry-After", str(service.limits.retry_after_s))
+    return JSONResponse(
+        exc.document(request.url.path), status_code=exc.status, headers=headers, media_type=PROBLEM_TYPE
+    )
+
+
+async def relight_error_handler(request: Request, exc: RelightError):
+    problem = from_error(exc)
+    if problem.kind in ("internal", "write-failed"):
+        print(f"relight-server: {problem.kind}: {problem.detail}", flush=True)
+    return await problem_handler(request, problem)
+
+
+async def validation_handler(request: Request, exc: RequestValidationError):
+    parts = []
+    for err in exc.errors():
+        where = ".".join(str(x) for x in err.get("loc", ()) if x not in ("query", "body"))
+        parts.append(f"{where}: {err.get('msg', 'invalid')}")
+    return await problem_handler(request, Problem("bad-parameter", "; ".join(parts) or "invalid parameters"))
+
+
+async def http_handler(request: Request, exc: StarletteHTTPException):
+    kind = {404: "not-found", 405: "method-not-allowed"}.get(exc.status_code)
+    if kind is None:
+        kind = "bad-parameter" if 400 <= exc.status_code < 500 else "internal"
+    problem = Problem(kind, str(exc.detail), headers=getattr(exc, "headers", None))
+    problem.status = exc.status_code
+    return await problem_handler(request, problem)
+
+
+async def bug_handler(request: Request, exc: Exception):
+    traceback.print_exception(exc)
+    return await problem_handler(request, Problem("internal", f"{type(exc).__name__} (a bug; see the server log)"))
+
+
+# --- the app ----------------------------------------------------------------------------------------
+
+
+def create_app(limits: Limits | None = None, api_key: str | None = None) -> FastAPI:
+    """The app. ``api_key``: when given, every /v1 request and /metrics need ``Authorization: Bearer <api_key>``."""
+    service = Service(limits or Limits(), api_key)
+    app = FastAPI(
+        title="relight",
+        version=_version(),
+        summary="Relight HDR images from one illuminant to another (Granier & Damez 2004).",
+        description="Errors are RFC 9457 problem documents (application/problem+json). See docs/server.md.",
+        lifespan=service.lifespan,
+    )
+    app.state.service = service
+    app.state.limits = service.limits
+    app.add_middleware(MetricsMiddleware, metrics=service.metrics)
+    app.add_exception_handler(Problem, problem_handler)
+    app.add_exception_handler(RelightError, relight_error_handler)
+    app.add_exception_handler(RequestValidationError, validation_handler)
+    app.add_exception_handler(StarletteHTTPException, http_handler)
+    app.add_exception_handler(Exception, bug_handler)
+    app.include_router(router)
+    app.openapi = functools.partial(_openapi, app, api_key is not None)
+    return app
+
+
+def _openapi(app: FastAPI, secured: bool) -> dict:
+    if app.openapi_schema is None:
+        schema = get_openapi(
+            title=app.title, version=app.version, summary=app.summary, description=app.description, routes=app.routes
+        )
+        schema.setdefault("components", {}).setdefault("schemas", {})["Problem"] = SCHEMA
+        if secured:
+            schema["components"]["securitySchemes"] = {"bearer": {"type": "http", "scheme": "bearer"}}
+            for path, ops in schema["paths"].items():
+                if path.startswith("/v1/") or path == "/metrics":
+                    for op in ops.values():
+                        op["security"] = [{"bearer": []}]
+        app.openapi_schema = schema
+    return app.openapi_schema
+
+
+@functools.lru_cache(maxsize=1)
+def _spaces() -> list[str]:
+    import relight
+
+    return relight.spaces()
+
+
+@functools.lru_cache(maxsize=1)
+def _names() -> list[str]:
+    import relight
+
+    return relight.illuminants()
+
+
+def _warm_parent() -> None:
+    """Load what the request checks use (colour-science's names, OCIO's config, the method registry)."""
+    _names()
+    _spaces()
+    relight_request("D65", "A", "lin_rec709", "bilinear", None, None, None, None)
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("relight-server")
+    except Exception:
+        return "0"

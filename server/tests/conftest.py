@@ -1,0 +1,149 @@
+"""A real service on 127.0.0.1 (a subprocess, started as ``relight serve``), spoken to with urllib/sockets."""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("fastapi")
+pytest.importorskip("uvicorn")
+pytest.importorskip("relight_server")
+pytest.importorskip("OpenImageIO")
+
+PROBLEM = "application/problem+json"
+
+#: ``relight serve``: the core command's pass-through to relight_server.cli.main, tested with the service.
+RELIGHT_SERVE = [sys.executable, "-c", "import sys; from relight.cli import main; sys.exit(main())", "serve"]
+RELIGHT_SERVER = [sys.executable, "-m", "relight_server"]
+
+
+@functools.lru_cache(maxsize=1)
+def serve_command() -> list[str]:
+    # Transition: `relight serve` while the core command passes through to the service, else the service's
+    # own command (test_relight_serve_passes_through fails meanwhile). Drop the fallback once it does.
+    res = subprocess.run([*RELIGHT_SERVE, "--help"], capture_output=True, text=True, timeout=60)
+    return RELIGHT_SERVE if res.returncode == 0 and "--max-body-mb" in res.stdout else RELIGHT_SERVER
+
+
+#: The shared sample data lies beside the checkout (as CI lays it out); /work/shared on the dev machines.
+SHARED_DATA = [Path(__file__).resolve().parents[3] / "shared" / "data", Path("/work/shared/data")]
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """``shared/data`` beside the checkout; the test is skipped when it is missing."""
+    found = next((p for p in SHARED_DATA if p.is_dir()), None)
+    if found is None:
+        pytest.skip(f"the shared sample data is missing: looked in {', '.join(map(str, SHARED_DATA))}")
+    return found
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    def __init__(self, tmp: Path, *flags: str, env: dict | None = None):
+        self.port = free_port()
+        self.tmp = tmp
+        tmp.mkdir(parents=True, exist_ok=True)
+        environ = {k: v for k, v in os.environ.items() if not k.startswith("RELIGHT_SERVER_")}
+        environ.update({"TMPDIR": str(tmp), **(env or {})})
+        cmd = [*serve_command(), "--port", str(self.port), "--log-level", "warning", *flags]
+        self.log = open(tmp.parent / f"server-{self.port}.log", "w")
+        self.proc = subprocess.Popen(cmd, env=environ, stdout=self.log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited: {Path(self.log.name).read_text()}")
+            try:
+                if self.get("/healthz")[0] == 200:
+                    return
+            except OSError:
+                pass
+            time.sleep(0.2)
+        self.stop()
+        raise RuntimeError("server did not start")
+
+    def url(self, path: str) -> str:
+        return f"http://127.0.0.1:{self.port}{path}"
+
+    def request(self, method: str, path: str, body: bytes | None = None, headers: dict | None = None):
+        req = urllib.request.Request(self.url(path), data=body, method=method, headers=headers or {})
+        try:
+            with urllib.request.urlopen(req, timeout=120) as resp:
+                return resp.status, dict(resp.headers), resp.read()
+        except urllib.error.HTTPError as err:
+            return err.code, dict(err.headers), err.read()
+
+    def get(self, path: str, headers: dict | None = None):
+        return self.request("GET", path, headers=headers)
+
+    def post(self, path: str, body: bytes = b"", headers: dict | None = None):
+        return self.request("POST", path, body, {"Content-Type": "application/octet-stream", **(headers or {})})
+
+    def health(self) -> dict:
+        return json.loads(self.get("/healthz")[2])
+
+    def workers(self) -> list:
+        """The worker processes (children spawned by multiprocessing), as psutil processes."""
+        psutil = pytest.importorskip("psutil")
+        return [p for p in psutil.Process(self.proc.pid).children() if "spawn_main" in " ".join(p.cmdline())]
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(5)
+        self.log.close()
+
+    def private_files(self, wait: float = 5.0) -> list[str]:
+        """Everything the server left in its private temp folders (after a response, the cleanup may lag)."""
+        deadline = time.monotonic() + wait
+        while True:
+            left = [str(p) for d in self.tmp.glob("relight-server-*") for p in d.rglob("*")]
+            if not left or time.monotonic() > deadline:
+                return left
+            time.sleep(0.05)
+
+
+@pytest.fixture
+def start_server(tmp_path):
+    """``start_server(*flags, env=None)``: a server of its own for one test, stopped after it."""
+    started = []
+
+    def start(*flags, env=None, name="tmp"):
+        server = Server(tmp_path / name, *flags, env=env)
+        started.append(server)
+        return server
+
+    yield start
+    for server in started:
+        server.stop()
+
+
+#: The module server's limits: one job and no queue (so that 503s are easy to provoke), small sizes.
+LIMITS = ("--jobs", "1", "--queue", "0", "--max-body-mb", "4", "--max-pixels", "4000000", "--max-resolution", "4096")
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """One server per test module, with :data:`LIMITS`; its private folder must not outlive it."""
+    s = Server(tmp_path_factory.mktemp("srv") / "tmp", *LIMITS)
+    yield s
+    s.stop()
+    assert not list(s.tmp.glob("relight-server-*")), "the private temp folder outlived the server"
