@@ -1,7 +1,7 @@
-"""File-to-file benchmark: `relight apply` against `oiiotool --ccmatrix` and `ocioconvert --lut` (the
-exported CLF) on 3840x2160 RGB EXRs, half and float, uncompressed, ZIP and PIZ.
+"""File-to-file benchmark: `relight apply` against `ocioconvert --lut` (the exported CLF) and `oiiotool
+--ccmatrix` on 3840x2160 RGB EXRs, half and float, uncompressed, ZIP and PIZ.
 
-    python benchmarks/bench_files.py [--repeats 5] [--workdir DIR]
+    python benchmarks/bench_files.py [--repeats 5] [--workdir DIR] [--phases] [--streaming] [--deep]
 
 The frame is the bundled example photograph (relight/data/examples/MtTamWest.exr) cropped to 16:9 and
 upscaled to 3840x2160 (OIIO's default resize filter), with 1% multiplicative Gaussian grain (seed 2004)
@@ -15,13 +15,19 @@ compared with relight's to one ulp of the pixel type, and its pixel type and com
 tool that changes them is named in a "check" line).
 
 Timed, interleaved (tool order reverses every round), each a fresh process:
-- `relight apply IN -o OUT --from ... --to ... --overwrite` (the whole CLI process);
-- `oiiotool IN --ccmatrix M -o OUT`;
+- `relight apply IN -o OUT --from ... --to ... --overwrite` (the whole CLI process; durable: the output is
+  fsynced before its rename and its folder after);
+- the same with `--no-fsync` (what the two fsyncs cost);
 - `ocioconvert --bitdepth half|float --lut relight.clf IN OUT`;
-- a phase child: the steps of `relight apply`'s whole-image path (relight.batch: read, plan, relight,
-  write; the path of files that cannot be streamed) in a fresh process with a clock around each.
-Peak memory is each child's resident high-water mark (GNU time %M), against the decoded image
-(3840*2160*3 float32, the array relight holds) and against an import-only child's baseline.
+- `oiiotool IN --ccmatrix M -o OUT`.
+Neither oiiotool nor ocioconvert syncs its output. Python children run from compiled bytecode, as an
+installed package does (PYTHONPYCACHEPREFIX in the work folder; the checkout is editable and this
+environment may forbid writing bytecode). Peak memory is each child's resident high-water mark (GNU
+time %M), against the decoded image (3840*2160*3 float32). The load average is printed before and after:
+compare only runs made on a quiet machine. With --phases, a child also times the steps of the
+whole-image path (files that cannot be streamed: tiled, multi-part) in a fresh process; with
+--streaming, one process times relight.io.stream_image's band sizes and pipelining against a serial loop;
+with --deep, relight apply relights a 1920x1080 deep file (about 3.1 million samples).
 """
 
 from __future__ import annotations
@@ -41,7 +47,8 @@ from pathlib import Path
 W, H = 3840, 2160
 SOURCE, TARGET = "0.4,0.9,1.0", "1.0,0.9,0.1"
 COMPRESSIONS = ("none", "zip", "piz")
-TOOLS = ("relight", "oiiotool", "ocioconvert")
+TOOLS = ("relight", "relight --no-fsync", "ocioconvert", "oiiotool")
+MEMORY_TARGET = 1.3  # peak RSS of relight apply, times the decoded frame
 PIXEL_TYPES = ("half", "float")
 FRAMES = tuple(f"{t} {c}" for t in PIXEL_TYPES for c in COMPRESSIONS)  # "half zip", ...
 
@@ -69,13 +76,8 @@ names = ["import numpy+oiio", "import relight", "read", "plan", "relight", "writ
 print(json.dumps({k: t[i + 1] - t[i] for i, k in enumerate(names)}))
 """
 
-# Fresh-process costs that do not depend on the frame; the last two are what relight apply avoids paying
-# for RGB lights (coefficients from the shipped table; the matrix applied with numpy).
-FIXED_CHILDREN = (
-    "import numpy, OpenImageIO, relight.cli",
-    "import colour",
-    "import numba",
-)
+
+CHILD_ENV = dict(os.environ)  # set by main: bytecode cached in the work folder
 
 
 def run_child(argv: list[str]) -> tuple[float, int, str]:
@@ -87,7 +89,7 @@ def run_child(argv: list[str]) -> tuple[float, int, str]:
     """
     with tempfile.NamedTemporaryFile("r", suffix=".rss") as rss:
         t = time.perf_counter()
-        proc = subprocess.run(["/usr/bin/time", "-f", "%M", "-o", rss.name, *argv], capture_output=True)
+        proc = subprocess.run(["/usr/bin/time", "-f", "%M", "-o", rss.name, *argv], capture_output=True, env=CHILD_ENV)
         wall = time.perf_counter() - t
         if proc.returncode:
             raise RuntimeError(f"{argv[0]} failed ({proc.returncode}): {proc.stderr.decode(errors='replace').strip()}")
@@ -133,10 +135,10 @@ def relight_matrix():
     return plan_relight(SOURCE, TARGET, space="lin_rec709", method="bilinear", input_space="lin_rec709").matrix
 
 
-def cli_argv(src: Path, dst: Path) -> list[str]:
+def cli_argv(src: Path, dst: Path, *flags: str) -> list[str]:
     exe = shutil.which("relight") or sys.executable
     pre = [] if exe != sys.executable else ["-m", "relight.cli"]
-    return [exe, *pre, "apply", str(src), "-o", str(dst), "--from", SOURCE, "--to", TARGET, "--overwrite"]
+    return [exe, *pre, "apply", str(src), "-o", str(dst), "--from", SOURCE, "--to", TARGET, "--overwrite", *flags]
 
 
 def export_clf(folder: Path) -> Path:
@@ -160,8 +162,8 @@ def oiio_argv(src: Path, dst: Path, m) -> list[str]:
 
 
 def tool_argv(tool: str, src: Path, dst: Path, frame: str, m, clf: Path) -> list[str]:
-    if tool == "relight":
-        return cli_argv(src, dst)
+    if tool.startswith("relight"):
+        return cli_argv(src, dst, *tool.split()[1:])
     if tool == "oiiotool":
         return oiio_argv(src, dst, m)
     return ocioconvert_argv(src, dst, clf, frame.split()[0])
@@ -177,7 +179,7 @@ def verify(paths: dict, folder: Path, m, clf: Path) -> list[str]:
         ptype, comp = frame.split()
         got = {}
         for tool in TOOLS:
-            out = folder / f"check_{tool}.exr"
+            out = folder / f"check_{tool.replace(' ', '')}.exr"
             run_child(tool_argv(tool, src, out, frame, m, clf))
             inp = oiio.ImageInput.open(str(out))
             spec = inp.spec()
@@ -192,7 +194,9 @@ def verify(paths: dict, folder: Path, m, clf: Path) -> list[str]:
         ref = got["relight"]
         scale = np.abs(ref) if ptype == "half" else np.abs(ref).max(axis=-1, keepdims=True)
         tol = np.maximum(scale, 2**-14) * (2**-10 if ptype == "half" else 2**-21)
-        for tool in TOOLS[1:]:
+        if not np.array_equal(ref, got["relight --no-fsync"]):
+            raise SystemExit(f"{frame}: relight --no-fsync wrote other pixels than relight")
+        for tool in ("ocioconvert", "oiiotool"):
             bad = int((np.abs(ref - got[tool]) > tol).sum())
             if bad:
                 raise SystemExit(f"{frame}: relight and {tool} differ by more than the tolerance at {bad} values")
@@ -205,10 +209,118 @@ def median(xs):
     return statistics.median(xs)
 
 
+def streaming_study(paths: dict, folder: Path, m, repeats: int) -> None:
+    """In one process (imports and plan paid once, no fsync): relight.io.stream_image's band size and its
+    pipelining (one band decoded and relit while the one before is encoded) against a serial loop."""
+    import OpenImageIO as oiio
+
+    from relight import io as rio
+    from relight.operators import apply_matrix_to_channels
+
+    def relight(band):
+        apply_matrix_to_channels(band, [0, 1, 2], m)
+
+    def serial(src, dst, rows):
+        inp = oiio.ImageInput.open(str(src))
+        spec = inp.spec()
+        out = oiio.ImageOutput.create(str(dst))
+        out.open(str(dst), spec, "Create")
+        for y in range(0, spec.height, rows):
+            end = min(y + rows, spec.height)
+            band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, "float").reshape(end - y, spec.width, -1)
+            relight(band)
+            out.write_scanlines(y, end, 0, band)
+        out.close()
+        inp.close()
+
+    variants = {
+        "serial, 64 rows": lambda s, d: serial(s, d, 64),
+        "serial, 256 rows": lambda s, d: serial(s, d, 256),
+        "stream_image, 64 rows": lambda s, d: rio.stream_image(s, d, relight, overwrite=True, rows=64),
+        "stream_image, 256 rows": lambda s, d: rio.stream_image(s, d, relight, overwrite=True, rows=256),
+    }
+    os.environ["RELIGHT_NO_FSYNC"] = "1"
+    print()
+    print(f"Streaming, in one process (median / best of {repeats} interleaved rounds, s; no fsync):")
+    print()
+    print("| frame | " + " | ".join(variants) + " |")
+    print("|---|" + "---:|" * len(variants))
+    for frame, src in paths.items():
+        times = {name: [] for name in variants}
+        for rep in range(repeats + 1):  # the first round warms up
+            for name in variants if rep % 2 == 0 else list(variants)[::-1]:
+                t = time.perf_counter()
+                variants[name](src, folder / "study.exr")
+                if rep:
+                    times[name].append(time.perf_counter() - t)
+        print(f"| {frame} | " + " | ".join(f"{median(v):.3f} / {min(v):.3f}" for v in times.values()) + " |")
+    del os.environ["RELIGHT_NO_FSYNC"]
+    print()
+    print(f"What the two fsyncs of a durable write cost (median of {repeats}, s): the output written and renamed")
+    print("without them, then fsync of the file, then of its folder, each timed on its own:")
+    print()
+    print("| frame | fsync(file) | fsync(folder) |")
+    print("|---|---:|---:|")
+    for frame, src in paths.items():
+        costs = ([], [])
+        for _ in range(repeats):
+            out = folder / "durable.exr"
+            serial(src, out, 64)  # dirty in the page cache, as a write leaves it
+            for k, (target, directory) in enumerate(((out, False), (folder, True))):
+                t = time.perf_counter()
+                rio._fsync(target, directory=directory)
+                costs[k].append(time.perf_counter() - t)
+            out.unlink()
+        print(f"| {frame} | {median(costs[0]):.3f} | {median(costs[1]):.3f} |")
+
+
+def deep_study(folder: Path, width: int = 1920, height: int = 1080) -> None:
+    """`relight apply` on a deep scanline EXR (0-3 samples a pixel, RGBA half + Z float, ZIPS), written
+    with the OpenEXR bindings: wall time and peak RSS of the child, against the samples it holds."""
+    import numpy as np
+    import OpenEXR
+
+    rng = np.random.default_rng(2004)
+    counts = rng.integers(0, 4, size=width * height)
+    ends = np.cumsum(counts)
+    cuts = list(map(slice, (ends - counts).tolist(), ends.tolist()))
+    channels = {}
+    for name, dtype in (("R", np.float16), ("G", np.float16), ("B", np.float16), ("A", np.float16), ("Z", np.float32)):
+        values = rng.random(int(ends[-1])).astype(dtype)
+        pixels = np.fromiter((values[c] if c.stop > c.start else None for c in cuts), dtype=object, count=counts.size)
+        channels[name] = pixels.reshape(height, width)
+    src = folder / "deep.exr"
+    header = {"compression": OpenEXR.ZIPS_COMPRESSION, "type": OpenEXR.deepscanline}
+    OpenEXR.File(header, channels).write(str(src))
+    wall, peak, _ = run_child(cli_argv(src, folder / "deep_out.exr"))
+    print()
+    print(
+        f"Deep: {width}x{height}, {int(ends[-1])} samples ({src.stat().st_size / 2**20:.1f} MiB): relight apply "
+        f"{wall:.2f} s, peak RSS {peak / 2**20:.0f} MiB ({peak / ends[-1]:.0f} bytes a sample)"
+    )
+
+
+def tiny_frame(folder: Path) -> Path:
+    """A 16x16 RGB half EXR: `relight apply` on it is the fixed cost of a run (start, imports, plan, exit)."""
+    import numpy as np
+    import OpenImageIO as oiio
+
+    path = folder / "tiny.exr"
+    spec = oiio.ImageSpec(16, 16, 3, "half")
+    out = oiio.ImageOutput.create(str(path))
+    if not (out.open(str(path), spec) and out.write_image(np.full((16, 16, 3), 0.5, np.float32))):
+        raise RuntimeError(out.geterror())
+    out.close()
+    return path
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--workdir", help="where the frames go (default: a temporary folder, removed after)")
+    ap.add_argument("--phases", action="store_true", help="also time the steps of the whole-image path")
+    ap.add_argument("--streaming", action="store_true", help="also compare band sizes and pipelining in-process")
+    ap.add_argument("--deep", action="store_true", help="also time relight apply on a 1920x1080 deep EXR")
     args = ap.parse_args()
 
     import numpy as np
@@ -216,8 +328,12 @@ def main() -> int:
 
     folder = Path(args.workdir or tempfile.mkdtemp(prefix="relight-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
+    CHILD_ENV.pop("PYTHONDONTWRITEBYTECODE", None)
+    CHILD_ENV["PYTHONPYCACHEPREFIX"] = str(folder / "pycache")
     try:
+        load_before = os.getloadavg()
         paths = make_frame(folder)
+        tiny = tiny_frame(folder)
         m = relight_matrix()
         clf = export_clf(folder)
         decoded = W * H * 3 * 4
@@ -237,74 +353,92 @@ def main() -> int:
         )
         print(f"relight: {shutil.which('relight')} (git {git.stdout.strip() or 'unknown'})")
         print("Matrix (column vectors):", np.array2string(m, precision=6, separator=", ").replace("\n", ""))
-        for note in verify(paths, folder, m, clf):
+        for note in verify(paths, folder, m, clf):  # also the warm-up: bytecode compiled, files cached
             print("check:", note)
 
         base_wall, base_rss, _ = run_child([sys.executable, "-c", "import numpy, OpenImageIO, relight.cli"])
-        _, help_rss, _ = run_child([*cli_argv(Path("x"), Path("y"))[:1], "--help"])
-
-        fixed = {code: ([], []) for code in FIXED_CHILDREN}
-        runs = {f: {**{t: [] for t in TOOLS}, "phases": []} for f in FRAMES}
+        runs = {f: {t: [] for t in TOOLS} for f in FRAMES}
         rss = {f: {t: [] for t in TOOLS} for f in FRAMES}
+        fixed = {"relight apply, 16x16 frame": ([], []), "ocioconvert, 16x16 frame": ([], [])}
+        phases = {f: [] for f in FRAMES}
         for rep in range(args.repeats):
             for frame in FRAMES:
                 src = paths[frame]
-                order = TOOLS if rep % 2 == 0 else TOOLS[::-1]
-                for tool in order:
-                    wall, peak, _ = run_child(tool_argv(tool, src, folder / f"out_{tool}.exr", frame, m, clf))
+                for tool in TOOLS if rep % 2 == 0 else TOOLS[::-1]:
+                    out = folder / "out.exr"  # a new file each time: no tool pays for replacing one
+                    wall, peak, _ = run_child(tool_argv(tool, src, out, frame, m, clf))
+                    out.unlink()
                     runs[frame][tool].append(wall)
                     rss[frame][tool].append(peak)
-                _, _, out = run_child(
-                    [sys.executable, "-c", PHASE_CHILD, str(src), str(folder / "out_phase.exr"), SOURCE, TARGET]
-                )
-                runs[frame]["phases"].append(json.loads(out))
-            for code in FIXED_CHILDREN:
-                wall, peak, _ = run_child([sys.executable, "-c", code])
-                fixed[code][0].append(wall)
-                fixed[code][1].append(peak)
+                if args.phases:
+                    child = [sys.executable, "-c", PHASE_CHILD, str(src), str(folder / "out_phase.exr"), SOURCE, TARGET]
+                    phases[frame].append(json.loads(run_child(child)[2]))
+            for name, argv in (
+                ("relight apply, 16x16 frame", cli_argv(tiny, folder / "tiny_out.exr")),  # replaced each time
+                ("ocioconvert, 16x16 frame", ocioconvert_argv(tiny, folder / "tiny_out.exr", clf, "half")),
+            ):
+                wall, peak, _ = run_child(argv)
+                fixed[name][0].append(wall)
+                fixed[name][1].append(peak)
+        load_after = os.getloadavg()
 
         print()
-        print(f"Medians of {args.repeats} interleaved rounds (s):")
+        print(f"Medians of {args.repeats} interleaved rounds (s); ratios are the other tool's time over relight's:")
         print()
         print(
-            "| frame | relight apply (CLI) | oiiotool --ccmatrix | ocioconvert --lut (CLF) "
-            "| oiiotool / relight | ocioconvert / relight | peak RSS relight (× decoded) | oiiotool | ocioconvert |"
+            "| frame | relight apply | --no-fsync | ocioconvert --lut (CLF) | oiiotool --ccmatrix "
+            "| ocioconvert / relight | oiiotool / relight | fsync cost | peak RSS relight (× decoded) "
+            "| ocioconvert | oiiotool |"
         )
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        verdicts = []
         for frame in FRAMES:
-            r, o, c = (median(runs[frame][t]) for t in TOOLS)
-            pr, po, pc = (max(rss[frame][t]) for t in TOOLS)
+            r, nf, c, o = (median(runs[frame][t]) for t in TOOLS)
+            pr, _, pc, po = (max(rss[frame][t]) for t in TOOLS)
             print(
-                f"| {frame} | {r:.3f} | {o:.3f} | {c:.3f} | {o / r:.2f} | {c / r:.2f} "
-                f"| {pr / 2**20:.0f} MiB ({pr / decoded:.2f}×; {(pr - base_rss) / decoded:.2f}× above imports) "
-                f"| {po / 2**20:.0f} MiB | {pc / 2**20:.0f} MiB |"
+                f"| {frame} | {r:.3f} | {nf:.3f} | {c:.3f} | {o:.3f} | {c / r:.2f} | {o / r:.2f} | {r - nf:+.3f} "
+                f"| {pr / 2**20:.0f} MiB ({pr / decoded:.2f}×) | {pc / 2**20:.0f} MiB | {po / 2**20:.0f} MiB |"
             )
+            verdicts.append((frame, c / r, o / r, pr / decoded))
         print()
         print(
             f"Decoded image {decoded / 2**20:.1f} MiB (float32 RGB); import-only child peak RSS "
-            f"{base_rss / 2**20:.0f} MiB (python -c 'import numpy, OpenImageIO, relight.cli', {base_wall:.3f} s); "
-            f"`relight --help` peak RSS {help_rss / 2**20:.0f} MiB."
+            f"{base_rss / 2**20:.0f} MiB (python -c 'import numpy, OpenImageIO, relight.cli', {base_wall:.3f} s)."
         )
         print()
-        print("Fixed costs of a fresh process (medians over the rounds; wall s of the whole child, peak RSS):")
+        print("Fixed cost of a run (medians; wall s of the whole child, peak RSS):")
         print()
         print("| child | wall s | peak RSS MiB |")
         print("|---|---:|---:|")
         for name, (walls, peaks) in fixed.items():
-            print(f"| `{name}` | {median(walls):.3f} | {max(peaks) / 2**20:.0f} |")
+            print(f"| {name} | {median(walls):.3f} | {max(peaks) / 2**20:.0f} |")
         print()
+        print(f"Load average (1, 5, 15 min): before {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f}, "
+              f"after {load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f}")  # fmt: skip
+        print()
+        for name, target, key in (("ocioconvert / relight", 1.0, 1), ("oiiotool / relight", 1.0, 2)):
+            worst = min(verdicts, key=lambda v: v[key])
+            ok = "PASS" if worst[key] >= target else "FAIL"
+            print(f"{ok}: {name} >= {target:.1f} on every frame (worst {worst[key]:.2f}, {worst[0]})")
+        worst = max(verdicts, key=lambda v: v[3])
+        ok = "PASS" if worst[3] <= MEMORY_TARGET else "FAIL"
         print(
-            "Where the time goes on the whole-image path (files that cannot be streamed; "
-            "phase child: a fresh process, medians, s):"
+            f"{ok}: peak RSS of relight apply <= {MEMORY_TARGET}x the decoded frame (worst {worst[3]:.2f}x, {worst[0]})"
         )
-        print()
-        keys = list(runs[FRAMES[0]]["phases"][0])
-        print("| frame | " + " | ".join(keys) + " | sum |")
-        print("|---|" + "---:|" * (len(keys) + 1))
-        for frame in FRAMES:
-            ph = runs[frame]["phases"]
-            meds = [median([p[k] for p in ph]) for k in keys]
-            print(f"| {frame} | " + " | ".join(f"{v:.3f}" for v in meds) + f" | {sum(meds):.3f} |")
+        if args.streaming:
+            streaming_study(paths, folder, m, args.repeats)
+        if args.deep:
+            deep_study(folder)
+        if args.phases:
+            print()
+            print("Where the time goes on the whole-image path (phase child: a fresh process, medians, s):")
+            print()
+            keys = list(phases[FRAMES[0]][0])
+            print("| frame | " + " | ".join(keys) + " | sum |")
+            print("|---|" + "---:|" * (len(keys) + 1))
+            for frame in FRAMES:
+                meds = [median([p[k] for p in phases[frame]]) for k in keys]
+                print(f"| {frame} | " + " | ".join(f"{v:.3f}" for v in meds) + f" | {sum(meds):.3f} |")
     finally:
         if not args.workdir:
             shutil.rmtree(folder, ignore_errors=True)

@@ -12,8 +12,9 @@ import argparse
 import time
 
 import relight
-from relight.radiosity import geometry, hemicube, solve, study
+from relight.radiosity import geometry, hemicube, solve
 from relight.render import context, direct, scene
+from relight.render import representations as reps
 
 
 def time_program(r, vao, frames):
@@ -28,8 +29,8 @@ def time_program(r, vao, frames):
 def shader_overhead(frames: int, repeats: int, light_samples: int) -> None:
     K = relight.coefficients("lin_rec709")
     r = direct.DirectRenderer(scene.cornell(), (400, 400), light_samples)
-    inp = direct.inputs(scene.cornell(), "cyan")
-    vaos = {m: r.setup(m, inp, K) for m in ("classical", "bilinear")}
+    sp = reps.scene_spectra(scene.cornell(), "cyan")
+    vaos = {"classical": r.setup(reps.classical(sp)), "bilinear": r.setup(reps.bilinear(sp, K))}
     for vao in vaos.values():
         time_program(r, vao, 2)  # compile and warm up
     best = {m: float("inf") for m in vaos}
@@ -43,42 +44,20 @@ def shader_overhead(frames: int, repeats: int, light_samples: int) -> None:
 
 
 def radiosity_scaling() -> None:
-    print("radiosity, cornell, hemicube 128, threshold 1e-4 (no refinement):")
-    print("  patches  form factors (s)  solve 3x RGB + 76-band spectral (s)  shots")
+    print("radiosity, cornell, hemicube 128, stop at 1e-4 of the power unshot (no refinement):")
+    print("  patches  form factors (s)  solve classical + bilinear + 76 samples (s)  shots (classical)")
+    K = relight.coefficients("lin_rec709")
     for size in (200.0, 140.0, 100.0, 70.0):
         patches = geometry.mesh(scene.cornell(), size)
         t = time.perf_counter()
         F = hemicube.hemicube(patches, 128)
         t_ff = time.perf_counter() - t
-        s = study.Setup.__new__(study.Setup)  # reuse the Setup methods on these patches
-        s.__dict__.update(_setup_fields(patches, F))
-        t = time.perf_counter()
-        _, sol = s.rgb("classical")
-        s.rgb("bilinear", relight.coefficients("lin_rec709"))
-        s.spectral(76)
-        print(f"  {len(patches):7d}  {t_ff:16.2f}  {time.perf_counter() - t:35.2f}  {sol.shots:5d}")
-
-
-def _setup_fields(patches, F):
-    import numpy as np
-
-    from relight.render import spectra
-
-    cm = spectra.colorimetry()
-    rho = np.array([spectra.reflectance(m) for m in patches.materials])[patches.material]
-    spd = spectra.light_spd("white")
-    return {
-        "patches": patches,
-        "F": F,
-        "threshold": 1e-4,
-        "cm": cm,
-        "area": patches.area,
-        "rho_spectral": rho,
-        "spd": spd,
-        "emission": patches.emission,
-        "rho_rgb": cm.rgb(rho * spd),
-        "E_rgb": patches.emission[:, None] * cm.rgb(spd),
-    }
+        sp = reps.scene_spectra(scene.cornell(), "white")
+        t, shots = time.perf_counter(), {}
+        for rep in (reps.classical(sp), reps.bilinear(sp, K), reps.full(sp)):
+            R = (rep.diagonals if rep.diagonal else rep.reflect)[patches.material]
+            shots[rep.name] = solve.progressive(F, patches.emission[:, None] * rep.emit, R, patches.area, 1e-4).shots
+        print(f"  {len(patches):7d}  {t_ff:16.2f}  {time.perf_counter() - t:42.2f}  {shots['classical']:5d}")
 
 
 def main() -> None:
@@ -89,7 +68,6 @@ def main() -> None:
     args = p.parse_args()
     shader_overhead(args.frames, args.repeats, args.light_samples)
     radiosity_scaling()
-    _ = solve  # the solver timed above
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Make the checked-in OCIO config of useful relights: ``python ocio_configs/make_configs.py [-o DIR]``.
 
-Writes ``relight_looks/`` (config.ocio plus one CLF and one ACES LMT CLF per look) beside this script
+Writes ``relight_looks/`` (config.ocio plus one CLF, one ACES LMT CLF and its AMF snippet per look) beside this script
 unless ``-o`` names another folder. The output is deterministic (no timestamps; CLF ids are UUID5 of
 the name and matrix), so tests/test_ocio.py regenerates it and compares. The ``.ocioz`` archive is not
 checked in (zip entries carry times); ``relight ocio export --preset ocio_configs/relights.yaml`` makes one.

@@ -331,11 +331,12 @@ def for_space(space, *, cmfs: str = DEFAULT_CMFS, white: str = "D65") -> Coeffic
 
 def write_table(path: Path = TABLE) -> None:
     """Compute every scene-linear space of the built-in studio config, for each CIE observer, white D65."""
-    from .spaces import spaces, working_space
+    from .spaces import BUILTIN_CONFIG, URI_SCHEME, load_config, spaces, working_space
 
+    config = load_config(URI_SCHEME + BUILTIN_CONFIG)  # never $OCIO: the table ships for the built-in config
     entries = [
-        compute_coefficients(working_space(name), cmfs=observer, white="D65").to_dict()
-        for name in spaces()
+        compute_coefficients(working_space(name, config=config), cmfs=observer, white="D65").to_dict()
+        for name in spaces(config)
         for observer in CMFS
     ]
     text = json.dumps({"generated_by": "python scripts/make_coefficient_table.py", "entries": entries}, indent=1)

@@ -16,7 +16,7 @@ import numpy as np
 from .methods import Context, Plan, coefficients_for, fmt
 from .methods import get as get_method
 from .operators import DEFAULT_THRESHOLD, apply_matrix
-from .request import RelightRequest
+from .request import NEGATIVE_POLICIES, RelightRequest
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,11 +33,12 @@ class RelightPlan:
     input_space: str | None = None
     encoded_input: bool = False
     config: object = None  # the OCIO config, for encoded input spaces
+    negative: str = "keep"  # what becomes of negative channels of the relit pixels: NEGATIVE_POLICIES
 
     @property
     def matrix(self) -> np.ndarray | None:
         """The whole relight as one 3x3 matrix on the input pixels, when it is linear."""
-        if self.plan.matrix is None or self.encoded_input:
+        if self.plan.matrix is None or self.encoded_input or self.negative != "keep":  # a clip is not linear
             return None
         if self.to_working is None:
             return self.plan.matrix
@@ -70,9 +71,10 @@ class RelightPlan:
         converted = self.encoded_input or self.to_working is not None  # then work is changed in place
         work = _convert(self, pixels.astype(dtype, copy=converted), inverse=False)
         if self.plan.matrix is not None:
-            work = apply_matrix(work, self.plan.matrix, out=work)
+            work = apply_matrix(work, self.plan.matrix, out=work if converted else None)  # never the caller's
         else:
             work = self.plan.per_pixel(work)
+        work = limit_negatives(work, self.negative, self.space.rgb_to_xyz[1])
         work = _convert(self, work, inverse=True)
         if out is not None:
             out[...] = work
@@ -111,6 +113,7 @@ def plan_relight(
     threshold=DEFAULT_THRESHOLD,
     shape=None,
     method_options=None,
+    negative="keep",
 ) -> RelightPlan:
     """Resolve everything a relight needs, once: the space, the lights, the method's matrix or kernel.
 
@@ -139,7 +142,9 @@ def plan_relight(
     ctx = Context(ws, coefficients=k, threshold=threshold, cmfs=cmfs, options=dict(method_options or {}))
     plan = method_obj.plan(src, dst, ctx)
 
-    rp = dict(method=method_obj.name, space=ws, source=src, target=dst, plan=plan, config=cfg)
+    if negative not in NEGATIVE_POLICIES:
+        raise ValueError(f"negative must be one of {', '.join(NEGATIVE_POLICIES)}, got {negative!r}")
+    rp = dict(method=method_obj.name, space=ws, source=src, target=dst, plan=plan, config=cfg, negative=negative)
     if input_space is not None:
         cs = cfg.getColorSpace(str(input_space))
         if cs is None:
@@ -168,6 +173,7 @@ def plan_request(request: RelightRequest, *, input_space=None, shape=None, confi
         blend=request.blend,
         config=config if config is not None else request.config,
         shape=shape,
+        negative=getattr(request, "negative", "keep"),
         **options,
     )
 
@@ -196,4 +202,26 @@ def relight(pixels, source, target, *, space="lin_rec709", method="bilinear", ou
 
 
 #: The options of :func:`relight` that belong to the request; the rest go to the engine (cmfs, threshold...).
-REQUEST_OPTIONS = ("input_space", "coefficients", "alpha", "blend", "config")
+REQUEST_OPTIONS = ("input_space", "coefficients", "alpha", "blend", "config", "negative")
+
+#: Negative channels (⊗ and ⊘ can give them from non-negative inputs; see docs/validation.md), by
+#: NEGATIVE_POLICIES: ``keep`` them (the default: outputs are the operators' own), ``clamp`` them to 0, or
+#: ``soft-clip``: below a knee t at SOFT_CLIP_KNEE x the pixel's luminance Y, a channel x becomes
+#: t·exp((x - t)/t), smooth, positive and scaling with the pixel (a relight of 2c is twice that of c); a
+#: pixel of luminance <= 0 becomes black. Applied in the working space, after the method.
+#: The soft-clip knee, chosen on the training reflectances and lights (benchmarks/negative_outputs.py).
+SOFT_CLIP_KNEE = 0.05
+
+
+def limit_negatives(rgb: np.ndarray, policy: str, luminance_row) -> np.ndarray:
+    """``rgb`` (..., 3) with its negative channels treated by ``policy`` (a new array unless ``keep``)."""
+    if policy == "keep":
+        return rgb
+    if policy == "clamp":
+        return np.maximum(rgb, 0)
+    y = rgb @ np.asarray(luminance_row, dtype=rgb.dtype)
+    knee = (SOFT_CLIP_KNEE * np.maximum(y, 0))[..., None]
+    low = rgb < knee
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        soft = knee * np.exp((rgb - knee) / knee)
+    return np.where(low, np.where(knee > 0, soft, 0), rgb).astype(rgb.dtype, copy=False)

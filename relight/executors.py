@@ -157,7 +157,7 @@ def process_frame(job: Job, planner: Planner | None = None) -> Result:
         return Result(task, False, error_line(exc, task), traceback.format_exc(), time.perf_counter() - start)
     except Exception as exc:
         return Result(task, False, error_line(exc, task), traceback.format_exc(), time.perf_counter() - start)
-    warnings = tuple(w for _, r in planner.created[known:] for w in r.warnings)
+    warnings = tuple(w for _, r in planner.created[known:] for w in r.warnings) + tuple(recipe.notes if recipe else ())
     return Result(task, True, seconds=time.perf_counter() - start, warnings=warnings, record=record)
 
 

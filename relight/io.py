@@ -17,7 +17,12 @@ native integer array.
 Known loss: OpenImageIO's EXR writer cannot write a ``preview`` (thumbnail)
 image, so one in the input is dropped (its ``thumbnail_*`` attributes with it).
 
-Writes are atomic: a temporary file in the target folder, fsync, then a rename.
+Alpha is read as the file stores it: straight for PNG and unassociated TIFF (OpenImageIO would
+premultiply it on reading), premultiplied for EXR; and written back so.
+
+Writes are atomic: a temporary file in the target folder, fsync, then a rename; a symbolic link is
+written through (its target replaced, the link kept). OpenImageIO's messages name the output, never
+the hidden temporary file.
 
 Errors are typed (:mod:`relight.errors`) and name the file: :class:`ImageError` (the same class as
 :class:`~relight.errors.InputError`) for a file that cannot be read, :class:`~relight.errors.UnsupportedInput`
@@ -31,9 +36,13 @@ the text a damaged file holds go through :func:`relight.errors.safe_text`: no fu
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import re
 import secrets
 import stat
+import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,14 +60,19 @@ __all__ = [
     "InputError",
     "OutputExists",
     "Part",
+    "Subimage",
     "UnsupportedInput",
     "WriteError",
     "colour_channel_groups",
     "detected_space",
+    "output_format",
     "read_header",
     "read_image",
+    "read_layout",
+    "same_file",
     "stream_image",
     "streamable",
+    "through_links",
     "write_image",
 ]
 
@@ -69,6 +83,11 @@ _EXACT_INT_LIMIT = 2**24  # largest integer a float32 round trip keeps exact
 ImageError = InputError  # the name relight.io has always had for an unreadable file
 # Text attributes relight reads from a header; bytes in them that are not UTF-8 make the file unreadable.
 _TEXT_ATTRIBUTES = ("colorInteropID", "oiio:ColorSpace")
+# Read alpha as the file stores it (PNG, unassociated TIFF: straight), and write it back so; OpenImageIO
+# would otherwise premultiply on reading, and a relight of premultiplied encoded values is not one of
+# straight ones (README, Alpha). EXR colour is premultiplied by definition and is read as it is.
+_READ_HINTS = {"oiio:UnassociatedAlpha": 1}
+_TEMPORARY = re.compile(r"(?P<folder>[^\s\"']*/)?\.(?P<stem>[^/\s\"']+)\.[0-9a-f]{8}\.tmp(?P<suffix>\.[^./\s\"']*)?")
 
 
 @dataclass
@@ -130,6 +149,8 @@ def _oiio_error(source=None) -> str:
         message = exc.object
     except Exception as exc:  # never let the error report itself fail
         message = f"(OpenImageIO's message cannot be read: {type(exc).__name__})"
+    # A write goes to a hidden temporary file (_commit); the user knows the output's name, not that one.
+    message = _TEMPORARY.sub(lambda m: f"{m['folder'] or ''}{m['stem']}{m['suffix'] or ''}", safe_text(message))
     return safe_text(message, limit=500) or "unknown OpenImageIO error"
 
 
@@ -184,8 +205,11 @@ def _open(path: Path) -> oiio.ImageInput:
     """An open ImageInput, or an ImageError that names the file."""
     if not path.is_file():
         raise ImageError(f"{path}: no such file")
+    config = oiio.ImageSpec()
+    for name, value in _READ_HINTS.items():
+        config.attribute(name, value)
     with _decoding(path):
-        inp = oiio.ImageInput.open(str(path))
+        inp = oiio.ImageInput.open(str(path), config)
     if inp is None:
         raise ImageError(f"{path}: not an image OpenImageIO can read ({_oiio_error()})")
     return inp
@@ -249,16 +273,45 @@ def _output_spec(part: Part, color_interop_id: str | None, attributes: dict | No
     return spec
 
 
-def _exists(path: Path) -> OutputExists:
+def _exists(path: Path, source=None) -> OutputExists:
+    if source is not None and same_file(source, path):
+        return OutputExists(
+            f"{path}: the output is the input; pass overwrite=True (--overwrite) to relight it in place"
+        )
     return OutputExists(f"{path}: already exists; pass overwrite=True (--overwrite) to replace it")
+
+
+def same_file(a, b) -> bool:
+    """Whether two paths name one file (through links too); False when either is missing."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def through_links(path) -> Path:
+    """The file a write to ``path`` replaces: ``path``, or the target of the symbolic link(s) it is, so that
+    the link stays a link and its target gets the new file (renamed into place beside the target)."""
+    path = Path(path)
+    return Path(os.path.realpath(path)) if path.is_symlink() else path
 
 
 def _writer(path: Path) -> oiio.ImageOutput:
     """OpenImageIO's writer for ``path``'s file type, or a :class:`WriteError`."""
     out = oiio.ImageOutput.create(str(path))
     if out is None:
-        raise WriteError(f"{path}: no OpenImageIO writer for this file type ({_oiio_error()})")
+        oiio.geterror()  # taken, so that OpenImageIO does not print it again at exit
+        suffix = path.suffix or "(none)"
+        raise WriteError(
+            f"{path}: no image format has the extension {suffix!r}; name the output .exr, .tif, .png, .jpg or "
+            "another extension OpenImageIO writes"
+        )
     return out
+
+
+def output_format(path) -> str:
+    """OpenImageIO's format name for an output path ("openexr", "png", ...), or a :class:`WriteError`."""
+    return _writer(Path(path)).format_name()
 
 
 def _check_pixels(part: Part, path: Path) -> np.ndarray:
@@ -281,7 +334,7 @@ def _write_file(tmp: Path, path: Path, image: Image, specs: list) -> None:
             mode = "AppendMIPLevel" if part.miplevel else "AppendSubimage"
             if k and not out.open(str(tmp), spec, mode):
                 raise WriteError(f"{path}: cannot open subimage {part.subimage} for writing: {_oiio_error(out)}")
-            if not out.write_image(_check_pixels(part, path)):
+            if not _write_pixels(out, spec, _check_pixels(part, path)):
                 raise WriteError(f"{path}: cannot write subimage {part.subimage}: {_oiio_error(out)}")
         if not out.close():
             raise WriteError(f"{path}: cannot finish the file: {_oiio_error(out)}")
@@ -290,6 +343,21 @@ def _write_file(tmp: Path, path: Path, image: Image, specs: list) -> None:
         # OIIO's EXR writer finishes a MIP-mapped file only when the writer is destroyed,
         # not at close(): drop it now, before the file is synced and renamed.
         del out
+
+
+def _write_pixels(out: oiio.ImageOutput, spec: oiio.ImageSpec, pixels: np.ndarray) -> bool:
+    """``out.write_image(pixels)``, but a tiled image a few rows of tiles at a time: on a full disk
+    OpenImageIO 3.2's ``write_image`` of a tiled file never returns (all its threads wait), while
+    ``write_tiles`` fails at once."""
+    if not spec.tile_width:
+        return out.write_image(pixels)
+    step = spec.tile_height * max(1, (8 << 20) // max(1, pixels[: spec.tile_height].nbytes))  # ~8 MiB
+    for y in range(0, spec.height, step):
+        end = min(y + step, spec.height)
+        x0, y0, z0 = spec.x, spec.y, spec.z
+        if not out.write_tiles(x0, x0 + spec.width, y0 + y, y0 + end, z0, z0 + max(1, spec.depth), pixels[y:end]):
+            return False
+    return True
 
 
 def _fsync(path: Path, *, directory: bool = False) -> None:
@@ -319,7 +387,7 @@ def write_image(
     image: Image,
     *,
     overwrite: bool = False,
-    color_interop_id: str | None = None,
+    color_interop_id=None,
     attributes: dict | None = None,
 ) -> None:
     """Write every part of ``image`` to ``path``, atomically.
@@ -336,12 +404,13 @@ def write_image(
         The format follows the extension.
     image : Image
     overwrite : bool
-        Replace an existing file; otherwise an existing ``path`` is refused.
-    color_interop_id : str, optional
-        The colour space of the new pixels (e.g. ``"lin_ap1_scene"``). When given,
-        ``colorInteropID``, ``chromaticities`` and ``oiio:ColorSpace`` are removed
-        and ``colorInteropID`` is written with this value. When None, the colour
-        metadata is copied as it was.
+        Replace an existing file; otherwise an existing ``path`` is refused. A symbolic link is
+        written through: its target gets the new file, the link stays.
+    color_interop_id : str or sequence of (str or None), optional
+        The colour space of the new pixels (e.g. ``"lin_ap1_scene"``), for every part or one per
+        part. When given, ``colorInteropID``, ``chromaticities`` and ``oiio:ColorSpace`` are removed
+        and ``colorInteropID`` is written with this value. When None, the colour metadata is copied
+        as it was (a part nothing was relit in, or one whose space is its own chromaticities).
     attributes : dict, optional
         Extra attributes for every part, e.g. ``{"relight:method": "bilinear"}``.
 
@@ -354,8 +423,8 @@ def write_image(
         names ``path`` and says why, e.g. "No space left on device").
     """
     path = Path(path)
-    if path.exists() and not overwrite:
-        raise _exists(path)
+    if os.path.lexists(path) and not overwrite:
+        raise _exists(path, image.path)
     if not image.parts:
         raise WriteError(f"{path}: nothing to write (no parts)")
     probe = _writer(path)
@@ -368,34 +437,148 @@ def write_image(
     if len(subimages) > 1 and len({p.spec.tile_width > 0 for p in image.parts}) > 1:
         # OIIO 3.2 fails on (scanline first) or crashes writing (tiled first) such a file.
         raise WriteError(f"{path}: OpenImageIO cannot write a multi-part file mixing tiled and scanline parts")
-    specs = [_output_spec(p, color_interop_id, attributes) for p in image.parts]
+    tags = (
+        [color_interop_id] * len(image.parts) if isinstance(color_interop_id, (str, type(None))) else color_interop_id
+    )
+    if len(tags) != len(image.parts):
+        raise WriteError(f"{path}: {len(tags)} colour tags for {len(image.parts)} parts")
+    specs = [_output_spec(p, tag, attributes) for p, tag in zip(image.parts, tags, strict=True)]
     mipmapped = {p.subimage for p in image.parts if p.miplevel}
     for part, spec in zip(image.parts, specs, strict=True):
         if part.subimage in mipmapped and not spec.getattribute("textureformat"):
             spec.attribute("textureformat", "Plain Texture")  # OIIO's EXR writer adds MIP levels only then
-    _commit(path, overwrite, lambda tmp: _write_file(tmp, path, image, specs))
+    expected = max(0, _size(Path(image.path)))  # the input's size: what the output is expected to take
+    _commit(through_links(path), overwrite, lambda tmp: _write_file(tmp, path, image, specs), expected=expected)
 
 
-def _commit(path: Path, overwrite: bool, write) -> None:
+def _commit(path: Path, overwrite: bool, write, *, expected: int | None = None, stall: float | None = None) -> None:
     """Call ``write(tmp)`` for a temporary file beside ``path``, sync it, then rename it to ``path``.
 
     Same folder, so the rename is atomic; same extension, for tools that look at it. Any error, the
     caller's included, removes the temporary file and leaves ``path`` as it was.
+
+    A write that cannot complete fails within seconds with the system's reason: ``expected`` (bytes,
+    e.g. the input's size) is checked against the free space first; ``write`` runs on a thread of its own
+    and is given up (:class:`WriteError`) when the temporary file has not grown for ``stall`` seconds
+    (:data:`WRITE_STALL_S`); a writer's failure on a full file system is reported as "No space left on
+    device" (OpenImageIO says only "File output failed").
     """
     tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
     try:
-        _commit_steps(path, tmp, overwrite, write)
+        _check_room(path, expected)
+        _commit_steps(path, tmp, overwrite, write, WRITE_STALL_S if stall is None else stall)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # a name too long to create cannot be removed either: keep the error
+            tmp.unlink(missing_ok=True)
         raise
 
 
-def _commit_steps(path: Path, tmp: Path, overwrite: bool, write) -> None:
+WRITE_STALL_S = 60.0  # seconds without the temporary file growing before a write is given up
+_ROOM = 1 << 20  # bytes a file system must still have for a failed write not to be "no space left"
+
+
+def durable() -> bool:
+    """Whether outputs are fsynced before their rename (and their folder after): yes unless the
+    environment has ``RELIGHT_NO_FSYNC=1`` (``relight apply --no-fsync``, for scratch outputs)."""
+    return os.environ.get("RELIGHT_NO_FSYNC", "") != "1"
+
+
+def _check_room(path: Path, expected: int | None) -> None:
+    """A :class:`WriteError` now, rather than a failed write later, when ``path``'s file system has less
+    free space than ``expected``."""
+    if not expected:
+        return
     try:
+        st = os.statvfs(path.parent)
+    except OSError:
+        return  # the write itself will say what is wrong with the folder
+    free = st.f_bavail * st.f_frsize
+    if free < expected:
+        raise WriteError(
+            f"{path}: {os.strerror(errno.ENOSPC)}: {free / 2**20:.1f} MiB free, about {expected / 2**20:.1f} MiB needed"
+        )
+
+
+def _full(tmp: Path) -> OSError | None:
+    """The system's error when ``tmp``'s file system (or the user's quota) has no room left, else None:
+    a writer that only says its write failed is asked no more than this."""
+    try:
+        fd = os.open(tmp, os.O_WRONLY)
+    except OSError:
+        return None
+    try:
+        os.posix_fallocate(fd, os.fstat(fd).st_size, _ROOM)
+    except OSError as exc:
+        return exc if exc.errno in (errno.ENOSPC, errno.EDQUOT) else None
+    finally:
+        os.close(fd)
+    return None
+
+
+def _size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return -1
+
+
+def _bounded(path: Path, tmp: Path, write, stall: float) -> None:
+    """``write(tmp)`` on a thread of its own, given up when ``tmp`` has not grown for ``stall`` seconds.
+
+    A writer that hangs (OpenImageIO 3.2's tiled ``write_image`` on a full disk waits forever) is left
+    behind on its daemon thread; the frame fails and the process can exit. On an interrupt (Ctrl-C,
+    SIGTERM), the writer is given a few seconds to finish before its input is closed under it.
+    """
+    done, failure = threading.Event(), []
+
+    def run() -> None:
+        try:
+            write(tmp)
+        except BaseException as exc:  # handed to the caller's thread
+            failure.append(exc)
+        finally:
+            done.set()
+
+    try:
+        threading.Thread(target=run, name="relight-write", daemon=True).start()
+    except RuntimeError:  # no thread to spare (a worker's address-space limit): write here, unbounded
         write(tmp)
+        return
+    last, since = _size(tmp), time.monotonic()
+    try:
+        while not done.wait(0.5):
+            size = _size(tmp)
+            if size != last:
+                last, since = size, time.monotonic()
+            elif time.monotonic() - since > stall:
+                full = _full(tmp)
+                why = full.strerror if full else "the writer stopped"
+                given_up = WriteError(f"{path}: {why} (nothing written for {stall:g} s)")
+                given_up.writer_alive = True  # what it reads must stay open: see stream_image
+                raise given_up
+    except WriteError:
+        raise
+    except BaseException:
+        done.wait(min(stall, 5.0))
+        raise
+    if failure:
+        raise failure[0]
+
+
+def _commit_steps(path: Path, tmp: Path, overwrite: bool, write, stall: float) -> None:
+    try:
+        try:
+            _bounded(path, tmp, write, stall)
+        except WriteError as exc:
+            full = _full(tmp)  # a writer's "write failed" on a full disk: say so, as the system does
+            if full is None or full.strerror in str(exc):
+                raise
+            raise WriteError(f"{path}: {full.strerror}") from exc
         if path.exists():  # keep the replaced file's permissions
             os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
-        _fsync(tmp)
+        sync = durable()
+        if sync:
+            _fsync(tmp)
         if overwrite:
             os.replace(tmp, path)
         else:
@@ -404,10 +587,11 @@ def _commit_steps(path: Path, tmp: Path, overwrite: bool, write) -> None:
         raise
     except OSError as exc:  # no space left, no permission, a vanished folder: the system's reason
         raise WriteError(f"{path}: {exc.strerror or safe_text(exc)}") from exc
-    try:
-        _fsync(path.parent, directory=True)
-    except OSError:  # some file systems cannot sync a folder; the data itself is synced
-        pass
+    if sync:
+        try:
+            _fsync(path.parent, directory=True)
+        except OSError:  # some file systems cannot sync a folder; the data itself is synced
+            pass
 
 
 # --- streaming: one scanline part, band by band ----------------------------------------------------
@@ -437,12 +621,55 @@ def read_header(path: str | os.PathLike) -> tuple[str, list]:
         inp.close()
 
 
+@dataclass
+class Subimage:
+    """One subimage (EXR part) as its header says: the spec of its top level and the size of each MIP level."""
+
+    index: int
+    spec: oiio.ImageSpec
+    levels: list[tuple[int, int]]  # (width, height) of each MIP level, the full size first
+
+
+def read_layout(path: str | os.PathLike) -> tuple[str, list[Subimage]]:
+    """The format name and every subimage with its MIP levels, from the headers alone (no pixel is decoded).
+
+    Raises what :func:`read_header` raises.
+    """
+    path = Path(path)
+    inp = _open(path)
+    try:
+        with _decoding(path):
+            subimages: list[Subimage] = []
+            while inp.seek_subimage(len(subimages), 0):
+                index = len(subimages)
+                spec = _checked_spec(oiio.ImageSpec(inp.spec()), path)
+                levels: list[tuple[int, int]] = []
+                while inp.seek_subimage(index, len(levels)):
+                    levels.append((inp.spec().width, inp.spec().height))
+                subimages.append(Subimage(index, spec, levels))
+            if not subimages:
+                raise ImageError(f"{path}: no image in the file ({_oiio_error(inp)})")
+            return inp.format_name(), subimages
+    finally:
+        inp.close()
+
+
 def streamable(format_name: str, specs: list) -> bool:
     """Whether :func:`stream_image` can copy this file exactly: one scanline EXR part of half/float channels."""
     if format_name != "openexr" or len(specs) != 1:
         return False
     spec = specs[0]
     return not spec.deep and spec.tile_width == 0 and set(_channel_formats(spec)) <= {"half", "float"}
+
+
+STREAM_ROWS = 64  # scanlines per streamed band (benchmarks/bench_files.py --streaming compares 256)
+
+
+def _band_rows(spec: oiio.ImageSpec) -> int:
+    """Rows of one band: :data:`STREAM_ROWS`, rounded up to whole chunks of the file (16 rows for ZIP, 32
+    for PIZ, 256 for DWAB: a chunk split between two bands would be decoded twice)."""
+    chunk = max(1, spec.getattribute("oiio:RowsPerChunk") or 1)
+    return -(-STREAM_ROWS // chunk) * chunk
 
 
 def stream_image(
@@ -453,46 +680,71 @@ def stream_image(
     overwrite: bool = False,
     color_interop_id: str | None = None,
     attributes: dict | None = None,
-    rows: int = 64,
+    rows: int | None = None,
 ) -> None:
-    """Read ``src`` ``rows`` scanlines at a time, call ``band_fn(pixels)`` on each (rows, W, C) float32
+    """Read ``src`` a band of scanlines at a time, call ``band_fn(pixels)`` on each (rows, W, C) float32
     band to change it in place, and write it to ``dst`` with :func:`write_image`'s metadata rules and
     atomic commit. Only for :func:`streamable` files.
 
-    Half and float survive float32 exactly, so untouched channels are copied bit for bit. Holding one
-    band instead of the image, the file is decoded, relit and encoded in cache-sized pieces: 1.5x
-    faster than reading the whole image, then writing it (benchmarks/bench_files.py).
+    Half and float survive float32 exactly, so untouched channels are copied bit for bit. One band is
+    decoded and relit while the one before is encoded and written (OpenImageIO lets go of the GIL), and
+    only two bands are held, never the image. ``rows`` defaults to :func:`_band_rows`.
 
     Raises what :func:`read_image` (for ``src``) and :func:`write_image` (for ``dst``) raise.
     """
     src, path = Path(src), Path(dst)
-    if path.exists() and not overwrite:
-        raise _exists(path)
+    if os.path.lexists(path) and not overwrite:
+        raise _exists(path, src)
     inp = _open(src)
     try:
         spec = _checked_spec(oiio.ImageSpec(inp.spec()), src)
         out_spec = _output_spec(Part(spec, None), color_interop_id, attributes)
+        step = rows or _band_rows(spec)
 
         def write(tmp: Path) -> None:
             out = _writer(path)
             try:
                 if not out.open(str(tmp), out_spec, "Create"):
                     raise WriteError(f"{path}: cannot create: {_oiio_error(out)}")
-                for y in range(spec.y, spec.y + spec.height, rows):
-                    end = min(y + rows, spec.y + spec.height)
-                    band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, "float")
-                    if band is None:
-                        raise ImageError(f"{src}: cannot read scanlines {y}-{end}: {_oiio_error(inp)}")
-                    band = band.reshape(end - y, spec.width, spec.nchannels)
-                    band_fn(band)
-                    if not out.write_scanlines(y, end, 0, band):
-                        raise WriteError(f"{path}: cannot write scanlines {y}-{end}: {_oiio_error(out)}")
+                _stream_bands(inp, out, spec, step, band_fn, src, path)
                 if not out.close():
                     raise WriteError(f"{path}: cannot finish the file: {_oiio_error(out)}")
             finally:
                 out.close()
 
         with _decoding(src):
-            _commit(path, overwrite, write)
+            _commit(path, overwrite, write, expected=src.stat().st_size)
+    except WriteError as exc:
+        if getattr(exc, "writer_alive", False):  # a writer given up may still read: leave its input open
+            inp = None
+        raise
     finally:
-        inp.close()
+        if inp is not None:
+            inp.close()
+
+
+def _stream_bands(inp, out, spec, rows: int, band_fn, src: Path, path: Path) -> None:
+    """Decode and relight band k + 1 here while a thread of its own encodes and writes band k."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def put(y: int, end: int, band: np.ndarray) -> None:
+        if not out.write_scanlines(y, end, 0, band):
+            raise WriteError(f"{path}: cannot write scanlines {y}-{end}: {_oiio_error(out)}")
+
+    with ThreadPoolExecutor(1, thread_name_prefix="relight-encode") as encoder:
+        pending = None
+        for y in range(spec.y, spec.y + spec.height, rows):
+            end = min(y + rows, spec.y + spec.height)
+            band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, "float")
+            if band is None:
+                raise ImageError(f"{src}: cannot read scanlines {y}-{end}: {_oiio_error(inp)}")
+            band = band.reshape(end - y, spec.width, spec.nchannels)
+            band_fn(band)
+            if pending is not None:
+                pending.result()  # the write before: its error, and a bound of two bands in memory
+            try:
+                pending = encoder.submit(put, y, end, band)
+            except RuntimeError:  # no thread to spare (a worker's address-space limit): write it here
+                pending = put(y, end, band)
+        if pending is not None:
+            pending.result()

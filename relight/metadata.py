@@ -1,15 +1,26 @@
 """What an image's header says: each channel's pixel type, which channels hold colour, and which colour
-space the metadata declares (``colorInteropID``, ``oiio:ColorSpace``, EXR ``chromaticities``).
+space the metadata declares (``colorInteropID``, ``oiio:ColorSpace``, EXR ``chromaticities``); for
+chromaticities that match no known space, the RGB they define (:class:`FileSpace`).
 
 Pure functions of an :class:`OpenImageIO.ImageSpec`; :mod:`relight.io` reads the files.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import OpenImageIO as oiio
 
-__all__ = ["INT32_TYPES", "channel_formats", "colour_channel_groups", "detected_space"]
+__all__ = [
+    "DATA_ID",
+    "INT32_TYPES",
+    "FileSpace",
+    "channel_formats",
+    "colour_channel_groups",
+    "detected_space",
+    "file_space",
+]
 
 INT32_TYPES = ("uint", "int")  # OIIO's names for UINT32 and INT32
 
@@ -24,6 +35,8 @@ _CHROMATICITIES = {
     "lin_p3d65": (0.680, 0.320, 0.265, 0.690, 0.150, 0.060, *_D65),
 }
 _CHROMATICITY_TOLERANCE = 1e-3
+_XYZ_PRIMARIES = (1.0, 0.0, 0.0, 1.0, 0.0, 0.0)  # OpenEXR's chromaticities of XYZ files: R=X, G=Y, B=Z
+DATA_ID = "data"  # the Color Interop Forum's colorInteropID of non-colour data
 
 
 def channel_formats(spec: oiio.ImageSpec) -> tuple[str, ...]:
@@ -107,6 +120,8 @@ def detected_space(spec: oiio.ImageSpec, file_format: str | None = None) -> tupl
         named = spec.getattribute("oiio:ColorSpace")
     except UnicodeDecodeError:
         return None, "colorInteropID or oiio:ColorSpace attribute is not valid UTF-8 text"
+    if interop == DATA_ID:
+        return None, "colorInteropID 'data': non-colour data"
     if interop:
         return str(interop), f"colorInteropID attribute {interop!r}"
     if named:
@@ -122,3 +137,55 @@ def detected_space(spec: oiio.ImageSpec, file_format: str | None = None) -> tupl
     if file_format == "openexr":
         return "lin_rec709", "no colour metadata; OpenEXR's default chromaticities are Rec.709 primaries, D65"
     return None, "no colorInteropID, oiio:ColorSpace or chromaticities in the file"
+
+
+@dataclass(frozen=True)
+class FileSpace:
+    """The RGB that a file's own EXR ``chromaticities`` define, when they match no space relight knows.
+
+    ``chromaticities``: red, green, blue and white x, y as in the file. :meth:`rgb_to_xyz` is the matrix
+    to D65 CIE XYZ, as :class:`relight.spaces.WorkingSpace` has it: colour-science's normalised primary
+    matrix, then Bradford from the file's white to D65 (as the OCIO configs take ACES to D65). XYZ files
+    (primaries (1, 0), (0, 1), (0, 0)) hold tristimulus values: their matrix is diag(white), no
+    adaptation, so the usual white (1/3, 1/3) gives the identity.
+    """
+
+    chromaticities: tuple[float, ...]
+
+    @property
+    def is_xyz(self) -> bool:
+        return bool(np.max(np.abs(np.subtract(self.chromaticities[:6], _XYZ_PRIMARIES))) <= _CHROMATICITY_TOLERANCE)
+
+    def __str__(self) -> str:
+        what = "XYZ" if self.is_xyz else "RGB"
+        return f"the file's own {what} (chromaticities {', '.join(f'{v:g}' for v in self.chromaticities)})"
+
+    def rgb_to_xyz(self) -> np.ndarray:
+        """RGB -> D65 XYZ in float64; a ValueError when the chromaticities define no RGB space."""
+        from .spaces import XYZ_D65, bradford
+
+        c = np.asarray(self.chromaticities, dtype=np.float64)
+        primaries, white = c[:6].reshape(3, 2), c[6:]
+        if not np.isfinite(c).all() or white[1] <= 0:
+            raise ValueError("the white point's y must be a positive number")
+        white_xyz = np.array([white[0] / white[1], 1.0, (1.0 - white[0] - white[1]) / white[1]])
+        if self.is_xyz:
+            return np.diag(white_xyz)
+        import colour
+
+        with np.errstate(all="ignore"):
+            npm = np.asarray(colour.normalised_primary_matrix(primaries, white), dtype=np.float64)
+        if not np.isfinite(npm).all() or abs(np.linalg.det(npm)) < 1e-9:
+            raise ValueError("the primaries do not span an RGB space")
+        return bradford(white_xyz, XYZ_D65) @ npm
+
+
+def file_space(spec: oiio.ImageSpec) -> FileSpace | None:
+    """The :class:`FileSpace` of a header whose colour space is declared only by chromaticities that
+    :func:`detected_space` cannot name; None when the header names its space or has no chromaticities."""
+    if detected_space(spec)[0] is not None or spec.getattribute("colorInteropID") == DATA_ID:
+        return None
+    chroma = spec.getattribute("chromaticities")
+    if chroma is None or np.asarray(chroma).shape != (8,):
+        return None
+    return FileSpace(tuple(float(v) for v in chroma))

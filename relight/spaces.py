@@ -1,10 +1,19 @@
-"""Working spaces, resolved through an OCIO config: a name or alias -> its RGB->XYZ matrix.
+"""Working spaces, resolved through an OCIO config: a name or alias -> its RGB->XYZ (D65) matrix.
 
-The config is the registry of colour spaces (OCIO's built-in studio config unless the caller gives
-one). A working space must be scene-linear, since the reflection operators are bilinear in it.
-Its matrix to CIE XYZ is read from the config through the ``aces_interchange`` role
-(ACES2065-1), then taken from the ACES white to D65 with Bradford, as the config's own
-``cie_xyz_d65_interchange`` does: every space's (1, 1, 1) is then the D65 white.
+The config is the registry of colour spaces: ``$OCIO`` when it is set, else OCIO's built-in studio
+config; or a file, an ``.ocioz`` archive or an ``ocio://`` URI the caller gives (:func:`load_config`).
+A working space must be scene-linear, since the reflection operators are bilinear in it; OCIO says which
+spaces are (:func:`is_scene_linear`: the ``encoding`` when the config has one, else the ``scene_linear``
+role, else ``Config.isColorSpaceLinear``), so configs without ``encoding:`` (every v1 config,
+Blender's) have working spaces too.
+
+The matrix to CIE XYZ is the one OCIO itself builds (:func:`to_xyz_d65`): the processor from the space to
+the config's ``cie_xyz_d65_interchange`` space (scene-referred, or display-referred through the default
+view transform when that is a matrix), else to its ``aces_interchange`` space followed by ACES2065-1 ->
+D65 XYZ with Bradford, as the ACES configs do; each space's chain (built-in transforms, FileTransforms on
+``.spimtx`` files) is the config's own, so a camera gamut gets the adaptation the config uses. A config
+with no such route (spi-vfx style) is refused with the way forward: state one space's primaries
+(:mod:`relight.stated_primaries`, ``--primaries``).
 """
 
 from __future__ import annotations
@@ -15,7 +24,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import UnknownName, UsageError
+
 BUILTIN_CONFIG = "studio-config-latest"
+URI_SCHEME = "ocio://"
+#: The roles the XYZ route goes through, in the order they are tried.
+XYZ_ROLE, ACES_ROLE = "cie_xyz_d65_interchange", "aces_interchange"
 
 #: ACES2065-1 (AP0) RGB -> XYZ, SMPTE ST 2065-1:2012 (white x=0.32168, y=0.33767).
 AP0_TO_XYZ = np.array(
@@ -53,51 +67,187 @@ class WorkingSpace:
         return np.linalg.inv(self.rgb_to_xyz)
 
 
+# --- the config -------------------------------------------------------------------------------------
+
+
+def default_config() -> str:
+    """What ``config=None`` means: ``$OCIO`` when it is set (a file, an archive or a URI), as in every
+    OCIO tool, else ``ocio://studio-config-latest``."""
+    return os.environ.get("OCIO") or URI_SCHEME + BUILTIN_CONFIG
+
+
 def load_config(config=None):
-    """An OCIO config: ``None`` for the built-in studio config, a file path, or a ``Config``."""
+    """An OCIO config: ``None`` (:func:`default_config`), a ``Config``, a file, an ``.ocioz`` or an
+    ``ocio://`` URI. Loaded configs are cached (files by path, size and time); treat them as read-only.
+
+    Raises :class:`~relight.errors.UnknownName` for a file or built-in config that does not exist and
+    :class:`~relight.errors.UsageError` for one OCIO cannot read, in one line.
+    """
     import PyOpenColorIO as ocio
 
-    if config is None:
-        return _builtin_config()
     if isinstance(config, ocio.Config):
         return config
-    path = os.fspath(config)
-    if not os.path.isfile(path):
-        raise ValueError(f"OCIO config not found: {path}")
-    try:
-        return ocio.Config.CreateFromFile(path)
-    except ocio.Exception as exc:
-        raise ValueError(f"cannot read OCIO config {path}: {exc}") from None
+    source = default_config() if config is None else os.fspath(config)
+    origin = " (from $OCIO)" if config is None and os.environ.get("OCIO") else ""
+    if not source.startswith(URI_SCHEME):
+        if not os.path.isfile(source):
+            raise UnknownName(f"OCIO config not found: {source}{origin}")
+        stat = os.stat(source)
+        return _load(os.path.abspath(source), (stat.st_mtime_ns, stat.st_size), origin)
+    return _load(source, None, origin)
 
 
-@functools.lru_cache(maxsize=1)
-def _builtin_config():
+@functools.lru_cache(maxsize=8)
+def _load(source: str, _stamp, origin: str):
     import PyOpenColorIO as ocio
 
-    return ocio.Config.CreateFromBuiltinConfig(BUILTIN_CONFIG)
+    try:
+        cfg = ocio.Config.CreateFromFile(source)
+        _SOURCES[id(cfg)] = (cfg, source)  # for config_name of a config without a name
+        while len(_SOURCES) > 32:
+            _SOURCES.pop(next(iter(_SOURCES)))
+        return cfg
+    except ocio.Exception as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if source.startswith(URI_SCHEME):
+            known = ", ".join(URI_SCHEME + n for n in ("default", "cg-config-latest", BUILTIN_CONFIG))
+            raise UnknownName(f"unknown built-in OCIO config {source}{origin} ({first}); e.g. {known}") from None
+        raise UsageError(f"cannot read OCIO config {source}{origin}: {first}") from None
+
+
+_SOURCES: dict[int, tuple] = {}
 
 
 def config_name(config) -> str:
-    return getattr(config, "_relight_name", None) or (config.getName() or "unnamed config")
+    """The config's name, else the file or URI it was loaded from."""
+    if config.getName():
+        return config.getName()
+    loaded = _SOURCES.get(id(config))
+    return f"the OCIO config {loaded[1]}" if loaded is not None and loaded[0] is config else "an unnamed OCIO config"
 
 
-def _matrix(config, src: str, dst: str) -> np.ndarray:
+# --- which spaces are working spaces -----------------------------------------------------------------
+
+
+def is_scene_linear(cs, config=None) -> bool:
+    """Whether ``cs`` is a scene-linear colour space: not data, scene-referred, and linear by its
+    ``encoding`` when it has one, else by being the ``scene_linear`` role or by OCIO's own test
+    (``isColorSpaceLinear``, which evaluates the space's transform; it needs ``config``)."""
+    import PyOpenColorIO as ocio
+
+    if cs.isData() or cs.getReferenceSpaceType() != ocio.REFERENCE_SPACE_SCENE:
+        return False
+    if cs.getEncoding():
+        return cs.getEncoding() == "scene-linear"
+    if config is None:
+        return False
+    role = config.getRoleColorSpace("scene_linear")
+    if role and config.getCanonicalName(role) == cs.getName():
+        return True
+    try:
+        return bool(config.isColorSpaceLinear(cs.getName(), ocio.REFERENCE_SPACE_SCENE))
+    except ocio.Exception:  # a transform OCIO cannot build (a missing LUT): not usable as a working space
+        return False
+
+
+def spaces(config=None, *, include_inactive: bool = False) -> list[str]:
+    """Names of the config's scene-linear colour spaces, the ones usable as working spaces (active ones
+    unless ``include_inactive``: a config's ``inactive_colorspaces`` are still usable by name)."""
+    import PyOpenColorIO as ocio
+
+    cfg = load_config(config)
+    which = ocio.COLORSPACE_ALL if include_inactive else ocio.COLORSPACE_ACTIVE
+    found = cfg.getColorSpaces(ocio.SEARCH_REFERENCE_SPACE_SCENE, which)
+    return [cs.getName() for cs in found if is_scene_linear(cs, cfg)]
+
+
+def working_space(name: str, config=None, *, suggest: str = "input-space") -> WorkingSpace:
+    """Resolve ``name`` (a colour space name or alias of the config) to a :class:`WorkingSpace`.
+
+    A space that is not scene-linear is refused (:class:`~relight.errors.UnknownName`) with the list of
+    the linear ones; when it is a per-channel curve over a linear gamut (:func:`linearisation`), the
+    message also names the config's scene-linear space of that gamut and how to use it: ``suggest``
+    ``"input-space"`` (relight the pixels with ``--input-space``) or ``"process-space"`` (an export:
+    the look's process space converts them). A config with no route to XYZ is a
+    :class:`~relight.errors.UsageError` naming ``--primaries``.
+    """
+    cfg = load_config(config)
+    cs = cfg.getColorSpace(str(name))
+    if cs is None:
+        raise UnknownName(f"unknown colour space {name!r}; {_listing(cfg)}")
+    if not is_scene_linear(cs, cfg):
+        hint = _linear_counterpart_hint(cfg, cs, suggest)
+        raise UnknownName(f"not a scene-linear colour space {name!r}{hint}; {_listing(cfg)}")
+    return WorkingSpace(cs.getName(), tuple(cs.getAliases()), to_xyz_d65(cfg, cs.getName()), config_name(cfg))
+
+
+def _listing(cfg) -> str:
+    names = spaces(cfg)
+    if names:
+        return "working spaces of this config: " + ", ".join(names)
+    return f"{config_name(cfg)} has no scene-linear colour space (no working space)"
+
+
+def _linear_counterpart_hint(cfg, cs, suggest: str) -> str:
+    """': a log curve over the primaries of <linear>; use ...' for a curve + matrix space, else ''."""
+    try:
+        found = linearisation(cs.getName(), cfg)
+    except UsageError:  # no route to XYZ: no counterpart to name
+        return ""
+    counterpart = linear_counterpart(found[1], cfg) if found is not None else None
+    if counterpart is None:
+        return ""
+    kind = f"{cs.getEncoding()} curve" if cs.getEncoding() else "per-channel curve"
+    if suggest == "process-space":
+        how = (
+            f"export in that space: --space {counterpart!r} (space= in Python); the look's process space "
+            f"is that space, so OCIO converts {cs.getName()!r} pixels into it and back"
+        )
+    else:
+        how = (
+            f"relight in that space with this one as the input: --space {counterpart!r} "
+            f"--input-space {cs.getName()!r} (space=, input_space= in Python)"
+        )
+    return f": a {kind} over the primaries of {counterpart!r}; {how}"
+
+
+def linear_counterpart(rgb_to_xyz: np.ndarray, config=None, atol: float = 1e-9) -> str | None:
+    """The first scene-linear space of the config whose RGB -> XYZ (D65) matrix is ``rgb_to_xyz``."""
+    cfg = load_config(config)
+    for name in spaces(cfg):
+        try:
+            m = to_xyz_d65(cfg, name)
+        except ValueError:
+            continue
+        if np.allclose(m, rgb_to_xyz, rtol=0, atol=atol):
+            return name
+    return None
+
+
+# --- matrices read from OCIO's processors ------------------------------------------------------------
+
+
+def conversion_matrix(config, src: str, dst: str) -> np.ndarray:
     """The 3x3 matrix OCIO applies from ``src`` to ``dst``, in double precision.
 
     The processor's own ops are read back (``createGroupTransform``) and multiplied in float64, so the
     matrix is exact to the digits the config holds; a chain that is not only matrices is probed through
-    the CPU processor (float32, about 1e-7) and checked to be linear.
+    the CPU processor (float32, about 1e-7) and checked to be linear (a ``ValueError`` otherwise).
     """
-    exact = _exact_matrix(config.getProcessor(src, dst))
+    processor = config.getProcessor(src, dst)
+    exact = _exact_matrix(processor)
     if exact is not None:
         return exact
-    cpu = config.getProcessor(src, dst).getDefaultCPUProcessor()
+    cpu = processor.getDefaultCPUProcessor()
     probe = np.vstack([np.eye(3), [[0.18, 0.5, 2.0], [4.0, 0.03, 0.7]]]).astype(np.float32)
     mapped = np.array([cpu.applyRGB(list(map(float, v))) for v in probe])
     m = mapped[:3].T.astype(np.float64)
     if not np.allclose(mapped[3:], probe[3:] @ m.T, rtol=1e-4, atol=1e-6):
         raise ValueError(f"{src!r} -> {dst!r} is not a linear transform")
     return m
+
+
+_matrix = conversion_matrix  # the name the export and older tests use
 
 
 def _exact_matrix(processor) -> np.ndarray | None:
@@ -121,80 +271,105 @@ def _matrix_op(t) -> np.ndarray | None:
     return np.linalg.inv(step) if t.getDirection() == ocio.TRANSFORM_DIR_INVERSE else step
 
 
-def is_scene_linear(cs) -> bool:
-    return cs.getEncoding() == "scene-linear" and not cs.isData()
+# --- the route to CIE XYZ ----------------------------------------------------------------------------
 
 
-def spaces(config=None) -> list[str]:
-    """Names of the config's scene-linear colour spaces, the ones usable as working spaces."""
+@dataclass(frozen=True)
+class Route:
+    """How a config reaches D65 XYZ: OCIO's processor to ``space``, then ``post`` (float64)."""
+
+    space: str
+    post: np.ndarray
+    how: str
+
+
+def xyz_routes(config=None) -> list[Route]:
+    """The config's routes to D65-adapted CIE XYZ, in the order they are tried (see the module doc)."""
+    import PyOpenColorIO as ocio
+
     cfg = load_config(config)
-    return [cs.getName() for cs in cfg.getColorSpaces() if is_scene_linear(cs)]
+    routes = []
+    xyz = cfg.getColorSpace(cfg.getRoleColorSpace(XYZ_ROLE) or "")
+    if xyz is not None:
+        if xyz.getReferenceSpaceType() == ocio.REFERENCE_SPACE_SCENE:
+            how = f"{XYZ_ROLE} role ({xyz.getName()})"
+        else:
+            vt = cfg.getDefaultSceneToDisplayViewTransform()
+            how = f"{XYZ_ROLE} role ({xyz.getName()}, display-referred, through the view transform "
+            how += f"{vt.getName() if vt is not None else '(none)'})"
+        routes.append(Route(xyz.getName(), np.eye(3), how))
+    aces = cfg.getRoleColorSpace(ACES_ROLE)
+    if aces and cfg.getColorSpace(aces) is not None:
+        how = f"{ACES_ROLE} role ({cfg.getCanonicalName(aces)}), then ACES2065-1 -> D65 XYZ (Bradford)"
+        routes.append(Route(cfg.getCanonicalName(aces), AP0_TO_XYZ_D65, how))
+    return routes
 
 
-def working_space(name: str, config=None) -> WorkingSpace:
-    """Resolve ``name`` (a colour space name or alias of the config) to a :class:`WorkingSpace`.
+def route_for(config, name: str) -> tuple[Route, np.ndarray]:
+    """``(route, rgb_to_xyz)`` for the space ``name``: the first route whose chain from it is linear."""
+    import PyOpenColorIO as ocio
 
-    A space that is not scene-linear is refused, with the list of the linear ones; when it is a
-    per-channel curve over a linear gamut (:func:`linearisation`), the message also names the config's
-    scene-linear space of that gamut, to relight in with the encoded space as the input space.
-    """
     cfg = load_config(config)
-    cs = cfg.getColorSpace(str(name))
-    if cs is None or not is_scene_linear(cs):
-        linear = ", ".join(spaces(cfg))
-        what = "not a scene-linear colour space" if cs is not None else "unknown colour space"
-        hint = _linear_counterpart_hint(cfg, cs) if cs is not None else ""
-        raise ValueError(f"{what} {name!r}{hint}; working spaces of this config: {linear}")
-    return WorkingSpace(cs.getName(), tuple(cs.getAliases()), _to_xyz_d65(cfg, cs.getName()), config_name(cfg))
-
-
-def _linear_counterpart_hint(cfg, cs) -> str:
-    """': a log curve over the primaries of <linear>; use ...' for a curve + matrix space, else ''."""
-    found = linearisation(cs.getName(), cfg)
-    if found is None:
-        return ""
-    counterpart = linear_counterpart(found[1], cfg)
-    if counterpart is None:
-        return ""
-    kind = f"{cs.getEncoding()} curve" if cs.getEncoding() else "per-channel curve"
-    return (
-        f": a {kind} over the primaries of {counterpart!r}; relight in that space with this one as the "
-        f"input: --space {counterpart!r} --input-space {cs.getName()!r} (space=, input_space= in Python)"
+    routes, why = xyz_routes(cfg), []
+    for route in routes:
+        try:
+            return route, route.post @ conversion_matrix(cfg, name, route.space)
+        except (ValueError, ocio.Exception) as exc:  # a tone-mapping view transform, a missing LUT
+            why.append(f"{route.how}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
+    reason = "; ".join(why) if why else f"neither an {ACES_ROLE} nor a {XYZ_ROLE} role"
+    raise UsageError(
+        f"{config_name(cfg)} has no route to CIE XYZ for {name!r} ({reason}): state its primaries with "
+        f"--primaries '{name}=PRIMARIES' (a colour-science colourspace such as 'ITU-R BT.709', "
+        "xr,yr,xg,yg,xb,yb[,xw,yw], or the 9 numbers of its RGB->XYZ matrix; primaries= in Python) in "
+        "`relight ocio spaces` or `relight ocio export`, whose config then holds that route"
     )
 
 
-def linear_counterpart(rgb_to_xyz: np.ndarray, config=None, atol: float = 1e-9) -> str | None:
-    """The first scene-linear space of the config whose RGB -> XYZ (D65) matrix is ``rgb_to_xyz``."""
-    cfg = load_config(config)
-    for name in spaces(cfg):
-        try:
-            m = _to_xyz_d65(cfg, name)
-        except ValueError:
-            continue
-        if np.allclose(m, rgb_to_xyz, rtol=0, atol=atol):
-            return name
-    return None
+def to_xyz_d65(config, name: str) -> np.ndarray:
+    """RGB -> D65 XYZ of the space ``name``, through the first of :func:`xyz_routes` that is linear."""
+    return route_for(config, name)[1]
+
+
+_to_xyz_d65 = to_xyz_d65
+
+
+# --- encoded spaces: a curve, then matrices ------------------------------------------------------------
 
 
 def linearisation(name: str, config=None):
     """``(curve_processor, rgb_to_xyz)`` for a colour space that is per-channel curves, then matrices.
 
-    The space's conversion to the scene reference is read op by op (``createGroupTransform``): a
+    The space's conversion to the XYZ route's space is read op by op (``createGroupTransform``): a
     leading run of per-channel curves (log, exponent, 1D LUT, range, CDL without saturation, ...)
     followed by offset-free matrices. ``curve_processor`` is OCIO's CPU processor of the curves alone:
     encoded values -> linear values in the space's own primaries. ``rgb_to_xyz`` is the float64 product
     of the matrices, taken to D65 XYZ as the working spaces' are. ``None`` for any other chain (a 3D
     LUT, matrices before curves, a clamp after them, no curve at all) and for display-referred or data
-    spaces.
+    spaces; a :class:`~relight.errors.UsageError` when the config has no route to XYZ.
     """
     import PyOpenColorIO as ocio
 
     cfg = load_config(config)
     cs = cfg.getColorSpace(str(name))
-    if cs is None or cs.isData() or cs.getReferenceSpaceType() != _scene_reference():
+    if cs is None or cs.isData() or cs.getReferenceSpaceType() != ocio.REFERENCE_SPACE_SCENE:
         return None
-    dst, post = _xyz_route(cfg)
-    ops = list(cfg.getProcessor(cs.getName(), dst).createGroupTransform())
+    routes = xyz_routes(cfg)
+    if not routes:
+        route_for(cfg, cs.getName())  # raises the refusal that says how to state primaries
+    for route in routes:
+        found = _curves_then_matrices(cfg, cs.getName(), route)
+        if found is not None:
+            return found
+    return None
+
+
+def _curves_then_matrices(cfg, name: str, route: Route):
+    import PyOpenColorIO as ocio
+
+    try:
+        ops = list(cfg.getProcessor(name, route.space).createGroupTransform())
+    except ocio.Exception:
+        return None
     split = next((i for i, t in enumerate(ops) if isinstance(t, ocio.MatrixTransform)), len(ops))
     curves, matrices = ops[:split], ops[split:]
     if not curves or not all(_is_per_channel(t) for t in curves):
@@ -208,7 +383,7 @@ def linearisation(name: str, config=None):
     group = ocio.GroupTransform()
     for t in curves:
         group.appendTransform(t)
-    return cfg.getProcessor(group).getDefaultCPUProcessor(), post @ m[:3, :3]
+    return cfg.getProcessor(group).getDefaultCPUProcessor(), route.post @ m[:3, :3]
 
 
 def _is_per_channel(t) -> bool:
@@ -233,30 +408,3 @@ def _is_per_channel(t) -> bool:
         styles = ("FIXED_FUNCTION_LIN_TO_PQ", "FIXED_FUNCTION_LIN_TO_GAMMA_LOG", "FIXED_FUNCTION_LIN_TO_DOUBLE_LOG")
         return t.getStyle() in {getattr(ocio.FixedFunctionStyle, s, None) for s in styles} - {None}
     return False
-
-
-def _to_xyz_d65(cfg, name: str) -> np.ndarray:
-    """RGB -> D65 XYZ: through the ``aces_interchange`` role (ACES2065-1, then Bradford to D65), else
-    the ``cie_xyz_d65_interchange`` role when it is a scene-referred space."""
-    dst, post = _xyz_route(cfg)
-    return post @ _matrix(cfg, name, dst)
-
-
-def _xyz_route(cfg) -> tuple[str, np.ndarray]:
-    """The space to reach D65 XYZ through, and the matrix from it to D65 XYZ (see :func:`_to_xyz_d65`)."""
-    interchange = cfg.getRoleColorSpace("aces_interchange")
-    if interchange:
-        return interchange, AP0_TO_XYZ_D65
-    xyz = cfg.getColorSpace(cfg.getRoleColorSpace("cie_xyz_d65_interchange") or "")
-    if xyz is not None and xyz.getReferenceSpaceType() == _scene_reference():
-        return xyz.getName(), np.eye(3)
-    raise ValueError(
-        "the OCIO config defines neither an aces_interchange role nor a scene-referred "
-        "cie_xyz_d65_interchange role to reach CIE XYZ from"
-    )
-
-
-def _scene_reference():
-    import PyOpenColorIO as ocio
-
-    return ocio.REFERENCE_SPACE_SCENE

@@ -66,7 +66,7 @@ def test_missing_input_and_existing_output(sample, tmp_path):
     assert res.returncode == 1 and "none.exr" in res.stderr
     before = sample.read_bytes()
     res = run("apply", str(sample), "-o", str(sample), "--from", "D65", "--to", "A")
-    assert res.returncode == 2 and "exists" in res.stderr
+    assert res.returncode == 2 and "the output is the input" in res.stderr
     assert sample.read_bytes() == before
 
 

@@ -339,7 +339,7 @@ BAD = {
     "unknown input space": (2, "unknown input colour space"),
     "unknown illuminant": (2, "unknown illuminant"),
     "unknown method": (2, "unknown method"),
-    "same path in and out": (2, "already exists"),
+    "same path in and out": (2, "the output is the input"),
 }
 
 

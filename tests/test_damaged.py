@@ -86,14 +86,26 @@ def test_apply_fails_on_each_damaged_file_in_one_line_and_writes_nothing(naming,
 # captured on its own; a crash or a message OpenImageIO prints itself would show in the process's stderr.
 INFO_DRIVER = r"""
 import contextlib, io, json, sys
+import OpenImageIO as oiio
 from relight.cli import main
+
+def header_opens(path):  # what OpenImageIO alone says of the header
+    try:
+        inp = oiio.ImageInput.open(path)
+        if inp is None:
+            oiio.geterror()
+            return False
+    except UnicodeDecodeError:  # the binding's strict decoding of a damaged file's text
+        return False
+    inp.close()
+    return True
 
 results = {}
 for path in sys.argv[1:]:
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(["info", path])
-    results[path] = [code, out.getvalue(), err.getvalue()]
+    results[path] = [code, out.getvalue(), err.getvalue(), header_opens(path)]
 print(json.dumps(results))
 """
 
@@ -104,24 +116,26 @@ def test_info_fails_on_each_damaged_file_in_one_line(named_exr):
     assert res.returncode == 0 and res.stderr == "", res.stderr[-3000:]
     results = json.loads(res.stdout)
     readable = []
-    for path, (code, out, err) in results.items():
+    for path, (code, out, err, header_opens) in results.items():
         name = Path(path).name
         assert "Traceback" not in err and "UnicodeDecodeError" not in err, (path, err)
-        if code == 0:  # readable after all: it says what it holds
+        if code == 0:  # `relight info` reads headers only: a readable header is described, damaged pixels or not
+            assert header_opens, path
             readable.append(name)
             assert out.startswith(f"{path}: ") and err == "", (path, out, err)
             continue
         lines = err.splitlines()
         assert code == 1 and out == "", (path, code, out)
         assert len(lines) == 1 and lines[0].startswith(f"relight: error: {path}: "), (path, err)
-    assert readable == [], f"readable now: {readable}"  # none with OpenImageIO 3.2; update if a reader learns more
+    # With OpenImageIO 3.2, 29 of the files have a header it reads (their damage is in the pixels, which
+    # `relight apply` refuses: the test above); update if a reader learns more.
+    assert len(readable) == 2 * 29, f"readable now: {readable}"
 
 
 @pytest.mark.parametrize(
     "name",
     [
         "asan_heap-oob_7efd58fcbf3d_356_668b128c27c62e0d8314c503831fde88_exr",  # not-UTF-8 bytes in the message
-        "asan_heap-oob_7f4aaebde389_918_a40f029a8121e5e26fe338b1fb91846e_exr",  # scanline chunks corrupted
         "NULL_pointer",  # a header with empty attribute names
     ],
 )

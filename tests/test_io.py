@@ -604,7 +604,7 @@ def test_a_failed_write_names_the_output_and_the_system_reason(tmp_path, rng, mo
 def test_an_output_without_a_writer_is_a_write_error(tmp_path):
     src = tmp_path / "in.exr"
     _scanline_exr(src)
-    with pytest.raises(rio.WriteError, match=r"out\.nosuchformat: no OpenImageIO writer"):
+    with pytest.raises(rio.WriteError, match=r"out\.nosuchformat: no image format has the extension"):
         rio.stream_image(src, tmp_path / "out.nosuchformat", lambda band: None)
     assert leftovers(tmp_path, src) == []
 
@@ -714,3 +714,76 @@ def test_only_single_scanline_parts_stream(tmp_path):
     assert not rio.streamable(*rio.read_header(tmp_path / "t.exr"))
     for sample in ("ScanLines_Carrots.exr", "Chromaticities_Rec709.exr"):
         assert rio.streamable(*rio.read_header(SAMPLES / sample))
+
+
+# --- colour tags per part, links, names in messages, headers ---------------------------------------
+
+
+def test_colour_tags_per_part(tmp_path, rng):
+    src, dst = tmp_path / "in.exr", tmp_path / "out.exr"
+    multipart_file(src, rng)
+    image = rio.read_image(src)
+    for part in image.parts:
+        part.spec.attribute("colorInteropID", "data")
+    rio.write_image(dst, image, color_interop_id=["lin_ap1_scene", None, None])
+    assert [s.getattribute("colorInteropID") for s in specs(dst)] == ["lin_ap1_scene", "data", "data"]
+    with pytest.raises(rio.WriteError, match="2 colour tags for 3 parts"):
+        rio.write_image(tmp_path / "bad.exr", image, color_interop_id=["a", "b"])
+
+
+def test_a_link_is_written_through(tmp_path, rng):
+    src = tmp_path / "in.exr"
+    carrots_like(src, rng)
+    (tmp_path / "real").mkdir()
+    target = tmp_path / "real" / "out.exr"
+    target.write_bytes(b"old")
+    link = tmp_path / "out.exr"
+    link.symlink_to(target)
+    assert rio.through_links(link) == target and rio.through_links(src) == src
+    with pytest.raises(rio.OutputExists, match="already exists"):
+        rio.write_image(link, rio.read_image(src))
+    rio.write_image(link, rio.read_image(src), overwrite=True)
+    assert link.is_symlink() and rio.read_image(target).parts[0].channel_names == ("R", "G", "B", "A")
+
+
+def test_the_input_as_output_is_named_so(tmp_path, rng):
+    src = tmp_path / "in.exr"
+    carrots_like(src, rng)
+    with pytest.raises(rio.OutputExists, match="the output is the input"):
+        rio.write_image(src, rio.read_image(src))
+
+
+def test_openimageio_messages_name_the_output_not_the_temporary():
+    message = 'Could not open "shots/.plate.1001.0badcafe.tmp.exr" (No space left on device)'
+    assert rio._TEMPORARY.sub(lambda m: f"{m['folder'] or ''}{m['stem']}{m['suffix'] or ''}", message) == (
+        'Could not open "shots/plate.1001.exr" (No space left on device)'
+    )
+
+
+def test_output_format():
+    assert rio.output_format("a/b.exr") == "openexr" and rio.output_format("x.JPG") == "jpeg"
+    with pytest.raises(rio.WriteError, match=r"o\.exr\.partial: no image format has the extension '\.partial'"):
+        rio.output_format("o.exr.partial")
+
+
+def test_straight_alpha_is_read_and_written_as_stored(tmp_path):
+    """PNG alpha is straight: read as stored (OpenImageIO would premultiply), written back so, exactly."""
+    src, dst = tmp_path / "in.png", tmp_path / "out.png"
+    pixels = np.array([[[1.0, 0.5, 0.2, 0.5], [0.8, 0.4, 0.0, 0.0]]], np.float32)
+    spec = rgb_spec(2, 1, "uint8", ("R", "G", "B", "A"))
+    spec.attribute("oiio:UnassociatedAlpha", 1)  # these values are straight already: stored as given
+    write_with_oiio(src, [(spec, pixels)])
+    image = rio.read_image(src)
+    np.testing.assert_allclose(image.parts[0].pixels, np.round(pixels * 255) / 255)  # not multiplied by alpha
+    rio.write_image(dst, image)
+    (a,), (b,) = native_channels(src), native_channels(dst)
+    assert all(same_bits(a[n], b[n]) for n in a)
+
+
+def test_read_layout_tells_parts_from_mip_levels(tmp_path, rng):
+    src = tmp_path / "in.exr"
+    multipart_file(src, rng)
+    fmt, subimages = rio.read_layout(src)
+    assert fmt == "openexr" and [s.index for s in subimages] == [0, 1, 2]
+    assert [s.levels for s in subimages] == [[(40, 24)]] * 3
+    assert subimages[0].spec.getattribute("name") == "beauty"

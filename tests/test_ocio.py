@@ -283,8 +283,8 @@ def test_invalid_config_file_is_one_line(tmp_path):
 def test_per_pixel_light_map_is_refused(tmp_path):
     light = tmp_path / "map.exr"
     write_exr(light, np.full((4, 4, 3), 0.5, np.float32))
-    with pytest.raises(NotExportable, match="no exact OCIO transform exists"):
-        rocio.build([RelightRequest(str(light), "D65")])
+    with pytest.raises(NotExportable, match="a per-pixel light map is not one light"):
+        rocio.build([RelightRequest(str(light), "D65")], bake=True)  # not even baked: a LUT is one per image
 
 
 def test_look_names_are_sanitised_by_a_clear_rule():
@@ -303,9 +303,11 @@ def test_user_config_is_extended_with_relative_search_paths_kept(tmp_path):
     cfg.setSearchPath("luts")
     cfg.serialize(str(src / "config.ocio"))
     ex = rocio.build([RelightRequest("D65", "A")], config=src / "config.ocio")
-    assert list(ex.config.getSearchPaths()) == [".", str(src / "luts")]
+    assert list(ex.config.getSearchPaths()) == ["luts", "."]  # kept relative; '.' finds the CLFs
     rocio.write(ex, tmp_path / "out", archive=False)
-    ocio.Config.CreateFromFile(str(tmp_path / "out" / "config.ocio")).validate()
+    written = ocio.Config.CreateFromFile(str(tmp_path / "out" / "config.ocio"))
+    written.validate()
+    assert list(written.getSearchPaths()) == ["luts", "."]
 
 
 def test_spaces_report_reads_any_config(capsys):

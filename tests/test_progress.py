@@ -77,7 +77,8 @@ def test_radiosity_command_prints_progress_to_stderr_and_writes_the_exr(tmp_path
     if quiet:
         assert err == ""
     else:
-        assert "form factors (hemicube)" in err and "solved spectral reference (4 bands)" in err
+        assert "form factors (hemicube)" in err and "solved spectral (4 bands)" in err
+        assert "solved spectral reference (76 samples)" in err
         assert "solved bilinear" in err and f"wrote {out}" in err
         assert "\r" not in err and len(err.splitlines()) <= 20
     assert oiio.ImageBuf(str(out)).spec().width == 16

@@ -177,3 +177,25 @@ def test_the_suggested_space_and_input_space_relight_the_linearised_pixels():
     expected = _apply(curve, encoded) @ plan.plan.matrix.T  # relit in the linear gamut
     # float32 log encode and decode around the relight: about 1e-5 relative
     np.testing.assert_allclose(_apply(curve, out), expected, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("name", "vendor"), [("Linear ARRI Wide Gamut 4", "ARRI Wide Gamut 4"), ("Linear S-Gamut3.Cine", "S-Gamut3.Cine")]
+)
+def test_camera_gamuts_take_the_matrix_the_config_builds(name, vendor):
+    """The config's own chain (CAT02 to the ACES white in its built-in transform, Bradford back to D65 in
+    its view transform), as OCIO's processor applies it: not the vendor's primaries, which it differs from."""
+    import PyOpenColorIO as ocio
+
+    from relight.spaces import XYZ_D65, load_config
+
+    cfg = load_config()
+    flat = np.eye(3, dtype=np.float32).copy()
+    xyz = cfg.getRoleColorSpace("cie_xyz_d65_interchange")
+    cfg.getProcessor(name, xyz).getDefaultCPUProcessor().apply(ocio.PackedImageDesc(flat, 3, 1, 3))
+    m = working_space(name).rgb_to_xyz
+    np.testing.assert_allclose(m, flat.T, rtol=0, atol=2e-7)  # OCIO's float32 processor
+    off = np.abs(m - colour.RGB_COLOURSPACES[vendor].matrix_RGB_to_XYZ).max()
+    print(f"{name}: {off:.2g} from the vendor's {vendor} primaries (the config's adaptation)")
+    assert 4e-3 < off < 6e-3
+    np.testing.assert_allclose(m @ np.ones(3), XYZ_D65, rtol=0, atol=1e-9)  # its white stays D65

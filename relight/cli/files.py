@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 
-from ..errors import RelightError, UsageError, WriteError, safe_text
+from ..errors import OutputExists, RelightError, UsageError, WriteError, safe_text
 
 
 def request_of(args):
@@ -23,7 +23,35 @@ def request_of(args):
         alpha=args.alpha,
         blend=args.blend,
         config=args.config,
+        layers=args.layers,
+        skip_layers=args.skip_layers or (),
+        allow_loss=args.allow_loss or (),
+        negative=args.negative,
     ).checked()
+
+
+def check_output_names(todo, overwrite: bool, named: bool) -> None:
+    """Usage errors found from the names alone, before any file is read: an output that is its input
+    (without --overwrite), and, for outputs the user ``named`` (a file or a pattern, not a folder that
+    takes each input's name), an extension no image format has."""
+    from ..io import output_format, same_file
+
+    for task in todo:
+        if not overwrite and same_file(task.source, task.output):
+            raise OutputExists(f"{task.output}: the output is the input; pass --overwrite to relight it in place")
+    for task in {os.path.splitext(t.output)[1].lower(): t for t in todo}.values() if named else ():
+        try:
+            output_format(task.output)
+        except WriteError as exc:  # the name is wrong whatever the file: a usage error
+            raise UsageError(str(exc)) from None
+
+
+def stale_temporaries(todo) -> list:
+    """The outputs whose temporary files a killed run may have left: each output, and a link's target."""
+    import dataclasses
+
+    targets = [dataclasses.replace(t, output=os.path.realpath(t.output)) for t in todo if os.path.islink(t.output)]
+    return [*todo, *targets]
 
 
 def cmd_apply(args) -> int:
@@ -39,10 +67,14 @@ def cmd_apply(args) -> int:
         raise UsageError(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
     if args.overwrite and args.skip_existing:
         raise UsageError("--overwrite and --skip-existing exclude each other")
+    if args.no_fsync:  # relight.io.durable(); in the environment, so that pool workers inherit it
+        os.environ["RELIGHT_NO_FSYNC"] = "1"
     request = request_of(args)
     planner = batch.Planner(request)
     manifest, done, ours = None, [], set()
     todo, is_batch = frames.tasks(args.inputs, args.output, args.frames)
+    into_folder = args.output.endswith(("/", os.sep)) or os.path.isdir(args.output)
+    check_output_names(todo, args.overwrite, named=not into_folder)
     if is_batch and not args.no_manifest and any(t.frame is not None for t in todo):  # a frame sequence
         manifest = batch.Manifest.for_tasks(todo)
         todo, done, ours = batch.resume(todo, planner, manifest)
@@ -50,12 +82,13 @@ def cmd_apply(args) -> int:
         todo, overwrite=args.overwrite, skip_existing=args.skip_existing, batch=is_batch, ours=ours
     )
     make_folders = is_batch or args.output.endswith(("/", os.sep))
+    batch.remove_stale_temporaries(stale_temporaries(todo))  # left by a run killed mid-write (kill -9)
 
     if not is_batch:  # one file: its error is the command's error
         if not todo:
             return 0  # --skip-existing and the output exists
         try:
-            batch.relight_file(todo[0], planner, overwrite=args.overwrite, make_folders=make_folders)
+            written = batch.relight_file(todo[0], planner, overwrite=args.overwrite, make_folders=make_folders)
         except RelightError:
             raise
         except OSError as exc:  # creating the output's folder (the file itself is relight.io's WriteError)
@@ -65,10 +98,10 @@ def cmd_apply(args) -> int:
                 print(recipe.description, file=sys.stderr)
             for note in recipe.warnings:
                 print(f"relight: warning: {note}", file=sys.stderr)
+        for note in written.notes:
+            print(f"relight: warning: {safe_text(note)}", file=sys.stderr)
         return 0
 
-    if manifest is not None:
-        batch.remove_stale_temporaries(todo)  # left by a run killed mid-write
     jobs = args.jobs or batch.cores()
     progress = batch.BatchProgress(len(todo) + len(skipped) + len(done), quiet=args.quiet)
     try:
@@ -103,17 +136,50 @@ def cmd_apply(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .. import batch
-    from ..io import colour_channel_groups, read_image
+    """Every part (EXR subimage) with its MIP levels, channels, colour space and the layer policy's decision
+    for each layer, from the headers alone: no pixel is decoded, so a large, deep or damaged-pixel file
+    is described as cheaply as a small one."""
+    from types import SimpleNamespace
 
-    image = read_image(args.input, require_colour=False)  # an InputError names the file
-    space, reason = batch.input_space(image.parts[0].spec, image.format_name, args.input_space)
-    print(f"{safe_text(image.path)}: {image.format_name}, {len(image.parts)} part(s)")
-    print(f"colour space: {safe_text(space)} ({safe_text(reason)})")
-    for i, part in enumerate(image.parts):
-        h, w = part.pixels.shape[:2]
-        groups = [safe_text(prefix) or "RGB" for prefix, _ in colour_channel_groups(part.spec)]
-        channels = ", ".join(safe_text(name) for name in part.channel_names)
-        print(f"part {i}: {w}x{h}, channels {channels} ({', '.join(sorted(set(part.formats)))})")
-        print(f"  relit: {', '.join(groups) or 'nothing (no R, G, B channels)'}")
+    from ..io import read_layout
+    from ..layers import describe, parse_patterns
+    from ..pipeline import input_space, layers_of
+
+    flags = SimpleNamespace(
+        layers=parse_patterns(args.layers) if args.layers is not None else None,
+        skip_layers=parse_patterns(args.skip_layers),
+    )
+    fmt, subimages = read_layout(args.input)  # an InputError names the file
+    mipmapped = sum(len(sub.levels) > 1 for sub in subimages)
+    levels = f", {mipmapped} with MIP levels" if mipmapped else ""
+    print(f"{safe_text(args.input)}: {fmt}, {len(subimages)} part(s){levels}")
+    for sub in subimages:
+        spec = sub.spec
+        name = spec.getattribute("name")
+        title = f"part {sub.index}" + (f" {safe_text(name)!r}" if name else "")
+        print(f"{title}: {spec.width}x{spec.height}, {_layout(spec, sub.levels)}")
+        types = sorted(set(_formats(spec)))
+        print(f"  channels: {', '.join(safe_text(n) for n in spec.channelnames)} ({', '.join(types)})")
+        space, reason = input_space(spec, fmt, args.input_space)
+        print(f"  colour space: {safe_text(space)} ({safe_text(reason)})")
+        layers = layers_of(spec, flags)
+        lines = describe(spec, layers) if layers else ["nothing relit: no R, G, B channels"]
+        for line in lines:
+            print(f"  {safe_text(line)}")
     return 0
+
+
+def _formats(spec):
+    from ..metadata import channel_formats
+
+    return channel_formats(spec)
+
+
+def _layout(spec, levels) -> str:
+    """'scanline, zip' / 'tiled 64x64, piz, 5 MIP levels (1024x1024 to 1x1)' / 'deep scanline, ...'."""
+    kind = f"tiled {spec.tile_width}x{spec.tile_height}" if spec.tile_width else "scanline"
+    text = f"{'deep ' if spec.deep else ''}{kind}, {safe_text(spec.getattribute('compression') or 'none')}"
+    if len(levels) > 1:
+        (w0, h0), (w1, h1) = levels[0], levels[-1]
+        text += f", {len(levels)} MIP levels ({w0}x{h0} to {w1}x{h1})"
+    return text

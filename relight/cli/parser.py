@@ -14,13 +14,20 @@ from .bench import cmd_bench
 from .example import cmd_example
 from .files import cmd_apply, cmd_info
 from .listings import cmd_coefficients, cmd_illuminants, cmd_methods
-from .ocio import cmd_export, cmd_spaces
+from .ocio import cmd_export, cmd_shots, cmd_spaces
 from .scenes import cmd_radiosity, cmd_render
 from .serve import HELP as SERVE_HELP
 from .serve import cmd_serve
 
 DEBUG_HELP = "show the traceback of an error"
-CONFIG_HELP = "an OCIO config file (default: OCIO's built-in studio config)"
+CONFIG_HELP = (
+    "an OCIO config: a file, an .ocioz or an ocio:// URI (default: $OCIO when set, else OCIO's built-in studio config)"
+)
+LAYERS_HELP = (
+    "relight exactly these layers: comma-separated glob patterns matched against layer names (rgba for "
+    "R, G, B; diffuse for diffuse.R/G/B) and part names; overrides the layer policy (see `relight info`)"
+)
+SKIP_LAYERS_HELP = "treat these layers as data, copied bit for bit (patterns as --layers), e.g. 'crypto*,P'"
 
 
 def _bilinear_controls(p, prefix: str = "") -> None:
@@ -77,6 +84,20 @@ def _apply(sub) -> None:
     p.add_argument("--coefficients", help="bilinear coefficients preset, e.g. iso_rgb_rr5227 (default: computed)")
     p.add_argument("--config", help=CONFIG_HELP)
     _bilinear_controls(p, "bilinear: ")
+    p.add_argument(
+        "--negative",
+        default="keep",
+        choices=("keep", "clamp", "soft-clip"),
+        help="negative channels of the relit pixels: keep (default, the operators' own), clamp to 0, soft-clip",
+    )
+    _layer_options(p)
+    p.add_argument(
+        "--allow-loss",
+        action="append",
+        metavar="KINDS",
+        help="accept an output that loses data, and report it: alpha, channels, clip, quantise, or all "
+        "(comma-separated); without it such an output (HDR into PNG/JPEG, ...) is refused",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--skip-existing", action="store_true", help="leave frames whose output exists (counted skipped)")
     p.add_argument("-j", "--jobs", type=int, default=1, help="frames relit in parallel processes (0: one per core)")
@@ -93,15 +114,32 @@ def _apply(sub) -> None:
         help="keep no .relight-manifest.jsonl in a batch's output folder (by default a rerun skips the "
         "frames it has done with the same parameters and unchanged input)",
     )
+    p.add_argument(
+        "--no-fsync",
+        action="store_true",
+        help="for scratch outputs: rename each output into place without syncing it to disk first (a crash "
+        "may then lose outputs reported written; they are never left half-written)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress, only errors and the summary")
     p.add_argument("-v", "--verbose", action="store_true", help="say what was detected and planned")
     p.set_defaults(run=cmd_apply)
 
 
+def _layer_options(p) -> None:
+    p.add_argument("--layers", action="append", metavar="PATTERNS", help=LAYERS_HELP)
+    p.add_argument("--skip-layers", action="append", metavar="PATTERNS", help=SKIP_LAYERS_HELP)
+
+
 def _info_and_listings(sub) -> None:
-    p = sub.add_parser("info", help="show an image's parts, channels and detected colour space")
+    p = sub.add_parser(
+        "info",
+        help="show an image's parts, MIP levels, channels, colour space and which layers would be relit",
+        description="Reads the headers only (no pixel is decoded). For each part: its size and MIP levels, "
+        "channels and types, the colour space and why, and the layer policy's decision for each layer.",
+    )
     p.add_argument("input")
     p.add_argument("--input-space", help=argparse.SUPPRESS)
+    _layer_options(p)
     p.set_defaults(run=cmd_info)
     sub.add_parser("methods", help="list the relight methods and what each needs").set_defaults(run=cmd_methods)
     sub.add_parser("illuminants", help="list the illuminant names").set_defaults(run=cmd_illuminants)
@@ -138,44 +176,118 @@ def _example(sub) -> None:
 
 
 def _ocio(sub) -> None:
-    p = sub.add_parser("ocio", help="export relights as OCIO looks and CLF files; list a config's working spaces")
+    p = sub.add_parser(
+        "ocio", help="export relights as OCIO looks and CLF files (per shot too); list a config's working spaces"
+    )
     osub = p.add_subparsers(dest="ocio_command", required=True, parser_class=type(p))
 
     e = osub.add_parser(
         "export",
-        help="write CLF files, ACES LMTs and an OCIO config with one Look per relight",
-        description="Each relight is one exact 3x3 matrix in its working space. Repeat --from/--to (and --name) "
-        "for several relights in one config, or list them in a --preset JSON/YAML file.",
+        help="write CLF files, ACES LMTs and an OCIO config (or a fragment to merge) with one Look per relight",
+        description="Each relight is one exact 3x3 matrix in its working space (a per-pixel method needs --bake). "
+        "Repeat --from/--to (and --name) for several relights in one config, or list them in a --preset "
+        "JSON/YAML file. By default the config is written whole and self-contained (the files it references "
+        "copied beside it); --fragment writes a piece to merge into it, --clf-only the CLFs alone.",
     )
     e.add_argument("--from", dest="source", action="append", help="old illuminant: r,g,b, a name, 3200K, SPD CSV")
     e.add_argument("--to", dest="target", action="append", help="new illuminant, same forms as --from")
     e.add_argument("--space", default="lin_rec709", help="working space (default lin_rec709)")
-    e.add_argument("--method", default="bilinear", help="a matrix method, see `relight methods` (default bilinear)")
+    e.add_argument("--method", default="bilinear", help="see `relight methods` (default bilinear)")
     e.add_argument("--coefficients", help="bilinear coefficients preset, e.g. iso_rgb_rr5227 (default: computed)")
     _bilinear_controls(e, "bilinear: ")
-    e.add_argument("--config", help="the OCIO config to extend (default: the built-in studio config for OCIO 2.1)")
     e.add_argument("--name", action="append", help="look name (letters, digits, _ . -), one per --from/--to")
     e.add_argument("--preset", help="a JSON or YAML list of relights: {from, to, space, method, name, ...}")
     e.add_argument("--preview-view", action="store_true", help="add a view per look to the default display")
-    e.add_argument("--no-archive", action="store_true", help="do not write the .ocioz archive")
-    e.add_argument("--overwrite", action="store_true", help="write into a non-empty output folder")
-    e.add_argument("-o", "--output", required=True, help="output folder")
+    _ocio_export_options(e, OCIO_EXTEND_HELP)
     e.set_defaults(run=cmd_export)
 
-    s = osub.add_parser("spaces", help="list a config's working spaces, roles and RGB->XYZ matrices")
+    t = osub.add_parser(
+        "shots",
+        help="per-shot relights: one Look on ${SHOT}_relight.clf, one CLF per shot of a CSV or YAML table",
+        description="TABLE: CSV with the header shot,from,to[,method,coefficients,alpha,blend], or YAML "
+        "(sh010: {from: D65, to: A}, or a list of {shot: ..., from: ..., to: ...}). Writes shots/<shot>_relight.clf "
+        "per shot, shots/default_relight.clf (the identity) and a config whose look is chosen by $SHOT.",
+    )
+    t.add_argument("table", help="the shot table (CSV or YAML)")
+    t.add_argument("--space", default="lin_rec709", help="the look's working space, every shot's (default lin_rec709)")
+    t.add_argument("--method", help="default method of the rows (default bilinear)")
+    t.add_argument("--coefficients", help="default bilinear coefficients preset of the rows")
+    t.add_argument("--name", default="shot_relight", help="the look's name (default shot_relight)")
+    _ocio_export_options(t, OCIO_EXTEND_HELP)
+    t.set_defaults(run=cmd_shots)
+
+    s = osub.add_parser("spaces", help="list a config's working spaces, roles, XYZ routes and RGB->XYZ matrices")
     s.add_argument("--config", help=CONFIG_HELP)
+    s.add_argument("--primaries", metavar="SPACE=PRIMARIES", help=PRIMARIES_HELP)
     s.add_argument("--json", action="store_true", help="print JSON")
     s.set_defaults(run=cmd_spaces)
+
+
+OCIO_EXTEND_HELP = (
+    "the OCIO config to extend: a file, an .ocioz or an ocio:// URI (default: $OCIO when set, else the built-in "
+    "studio config for OCIO 2.1)"
+)
+PRIMARIES_HELP = (
+    "for a config with no route to CIE XYZ: a linear space's primaries, SPACE=NAME (a colour-science colourspace, "
+    "e.g. 'lnf=ITU-R BT.709'), SPACE=xr,yr,xg,yg,xb,yb[,xw,yw] or SPACE=<9 numbers of its RGB->XYZ matrix>"
+)
+
+
+def _ocio_export_options(p, config_help: str) -> None:
+    p.add_argument("--config", help=config_help)
+    p.add_argument("--primaries", metavar="SPACE=PRIMARIES", help=PRIMARIES_HELP + "; the written config keeps it")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--fragment",
+        action="store_true",
+        help="write a fragment instead of the whole config: the CLFs, looks.yaml, relight_looks.ocio and "
+        "merge.ociom for `ociomergeconfigs merge.ociom --out merged.ocio` (OCIO >= 2.5)",
+    )
+    mode.add_argument("--clf-only", action="store_true", help="write the CLF files (and AMF snippets) only")
+    p.add_argument(
+        "--clf-search-path",
+        metavar="PATH",
+        help="--fragment: where the merged config finds the CLFs (default: the output folder, absolute)",
+    )
+    p.add_argument(
+        "--clf-flavour",
+        choices=("smpte", "academy"),
+        default="smpte",
+        help="smpte: SMPTE ST 2136-1 (OCIO's writer, default); academy: the Academy/ASC CLF v3 form (no namespace)",
+    )
+    p.add_argument(
+        "--bake",
+        action="store_true",
+        help="bake a per-pixel method (spectral:smits1999) into a LUT; its error against relight apply is printed",
+    )
+    p.add_argument("--bake-size", type=int, default=65, help="3D LUT points per side of a log-shaped bake (default 65)")
+    p.add_argument(
+        "--bake-layout",
+        choices=("auto", "cone", "log"),
+        default="auto",
+        help="auto: measure the layouts the method allows and keep the better (default); cone: exact for "
+        "spectral:smits1999; log: a log2 shaper into a 3D LUT, for any per-pixel method",
+    )
+    p.add_argument("--no-archive", action="store_true", help="do not write the .ocioz archive")
+    p.add_argument("--overwrite", action="store_true", help="write into a non-empty output folder")
+    p.add_argument("-o", "--output", required=True, help="output folder")
 
 
 def _scene_options(p, default_scene: str) -> None:
     p.add_argument("scene", nargs="?", default=default_scene, choices=("cornell", "lounge"))
     p.add_argument("-o", "--output", required=True, help="EXR to write (the chosen method's image)")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
-    p.add_argument("--method", default="bilinear", choices=("classical", "bilinear", "spectral"))
-    p.add_argument("--space", default="lin_rec709", help="working space or preset of the coefficients")
+    p.add_argument(
+        "--method",
+        default="bilinear",
+        choices=("classical", "bilinear", "spectral", "adaptive"),
+        help="the image written; adaptive: the cheapest spectral model within --tolerance (default bilinear)",
+    )
+    p.add_argument("--tolerance", type=float, default=1.0, help="adaptive: max dE00 to the full model (default 1)")
+    p.add_argument("--space", default="lin_rec709", help="working space of inputs, coefficients and dE00, or a preset")
     p.add_argument("--alpha", type=rgb_triple, help="transfer to r,g,b (section 6), e.g. 0,0,1 for fig. 6")
-    p.add_argument("--bands", type=int, default=76, help="spectral bands of the reference (1..76, default 76)")
+    p.add_argument("--bands", type=int, default=76, help="equal bands of the spectral image (1..76; 76: the reference)")
+    p.add_argument("-v", "--verbose", action="store_true", help="adaptive: the model chosen, its errors and cost")
     p.add_argument("--sheet", help="also write the classical | bilinear | spectral | dE00 sheet to this PNG")
     p.add_argument("--width", type=int, default=400)
     p.add_argument("--height", type=int, default=400)
@@ -203,11 +315,12 @@ def _bench(sub) -> None:
     p = sub.add_parser(
         "bench",
         help="speed against accuracy of every method, and where each breaks down (JSON, CSV, PNG)",
-        description="Accuracy against spectral ground truth (reflection and relighting), speed on a 4K image, "
-        "a stability study and the speed/error chart. Needs matplotlib (relight[bench]).",
+        description="Accuracy against spectral ground truth on evaluation data only (reflection and relighting; "
+        "SPDs known and RGB only; per evaluation set and light family), speed on a 4K image, a stability study "
+        "and the speed/error chart of both modes. Needs matplotlib (relight[bench]).",
     )
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for bench.json, *.csv, *.png")
-    p.add_argument("--quick", action="store_true", help="small image and a subset of sets (under a minute)")
+    p.add_argument("--quick", action="store_true", help="small image, five lights, two sets (under a minute)")
     p.set_defaults(run=cmd_bench)
 
 

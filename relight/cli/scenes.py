@@ -4,9 +4,15 @@
 from __future__ import annotations
 
 
-def _print_stats(stats: dict) -> None:
+def _print_stats(stats: dict, reference: str = "spectral (76 samples)") -> None:
     for name, s in stats.items():
-        print(f"{name:>10s} vs spectral: dE00 mean {s['mean']:.3f}  p95 {s['p95']:.3f}  max {s['max']:.3f}")
+        model = s.get("model", name)
+        label = name if model == name else f"{name} ({model})"
+        print(f"{label:>10s} vs {reference}: dE00 mean {s['mean']:.3f}  p95 {s['p95']:.3f}  max {s['max']:.3f}")
+        surfaces = s.get("surfaces") or {}
+        if surfaces:
+            print(" " * 11 + "per surface, mean/max: " + "; ".join(
+                f"{k} {v['mean']:.2f}/{v['max']:.2f}" for k, v in surfaces.items()))  # fmt: skip
 
 
 def _common(args) -> dict:
@@ -17,11 +23,13 @@ def _common(args) -> dict:
         space=args.space,
         alpha=args.alpha,
         bands=args.bands,
+        tolerance=args.tolerance,
         sheet=args.sheet,
         width=args.width,
         height=args.height,
         overwrite=args.overwrite,
         quiet=args.quiet,
+        verbose=args.verbose,
     )
 
 

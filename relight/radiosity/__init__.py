@@ -1,10 +1,12 @@
-"""Progressive-refinement radiosity (Cohen et al. 1988) with classical, bilinear or n-band spectral
-colour transfer (Granier & Damez 2004, section 7.1, figs. 5 and 6).
+"""Progressive-refinement radiosity (Cohen et al. 1988) in any representation of
+:mod:`relight.render.representations`: classical, bilinear, samples, bands, a linear basis, the 76
+samples (Granier & Damez 2004, section 7.1, figs. 5 and 6).
 
 - :mod:`~relight.radiosity.geometry`: patches, meshing, sample points, shadow rays (numpy);
 - :mod:`~relight.radiosity.formfactors`: analytic point-to-polygon form factors with ray-cast visibility;
 - :mod:`~relight.radiosity.subdivision`: adaptive meshing where the direct light varies;
 - :mod:`~relight.radiosity.hemicube`: hemicube form factors rendered with moderngl (the cross-check);
-- :mod:`~relight.radiosity.solve`: the shooting solver, per-bounce transfer and the energy balance;
+- :mod:`~relight.radiosity.solve`: the shooting solver (it stops on the total unshot power) and the energy
+  balance of what was shot;
 - :mod:`~relight.radiosity.study`: the comparisons against the spectral solution reported in docs/validation.md.
 """

@@ -30,6 +30,28 @@ def point_to_polygon(x: np.ndarray, n: np.ndarray, polys: np.ndarray) -> np.ndar
     return np.maximum(-term.sum(axis=2) / (2 * np.pi), 0.0)  # CCW polygons seen from their front: negative sum
 
 
+def clip_to_front(poly: np.ndarray, x: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """The part of a convex polygon (V, 3) in front of the plane through ``x`` with normal ``n``
+    (Sutherland-Hodgman; the vertex order is kept), possibly empty."""
+    out = []
+    for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        da, db = (a - x) @ n, (b - x) @ n
+        if da > 0:
+            out.append(a)
+        if (da > 0) != (db > 0):
+            out.append(a + (b - a) * da / (da - db))
+    return np.array(out).reshape(-1, 3)
+
+
+def point_to_emitter(x: np.ndarray, n: np.ndarray, poly: np.ndarray, emitter_normal: np.ndarray) -> float:
+    """The unoccluded form factor from a point to the part of a one-sided emitter in front of it: exact
+    also where the point's plane cuts the emitter; 0 behind the emitter."""
+    if (x - poly[0]) @ emitter_normal <= 0:
+        return 0.0
+    front = clip_to_front(poly, x, n)
+    return float(point_to_polygon(x[None], n[None], front[None])[0, 0]) if len(front) >= 3 else 0.0
+
+
 def analytic(patches: Patches, k: int = 2, occluders: np.ndarray | None = None, progress=None) -> np.ndarray:
     """The (P, P) matrix F[i, j] with k x k points per patch for both the integral and visibility;
     ``progress()`` is called after each (shooting) patch."""

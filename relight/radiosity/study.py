@@ -1,7 +1,8 @@
-"""The radiosity comparisons of docs/validation.md: each RGB transfer against the spectral solution.
+"""The radiosity comparisons of docs/validation.md: any representation against the full spectral solution.
 
-All methods share the patches, the form factors, the solver and its threshold; they differ only in the
-reflection operator R_i and in what B holds (RGB or n spectral bands turned into RGB at the end).
+Every representation shares the patches, the form factors, the solver and its threshold; they differ only
+in the reflection operators R_i and in what B holds (RGB, k samples or bands, k basis coefficients), turned
+into RGB of the working space at the end.
 """
 
 from __future__ import annotations
@@ -10,15 +11,16 @@ import time
 
 import numpy as np
 
-from ..render import spectra
+from ..render import representations as reps
 from ..render.scene import scene as load_scene
 from . import formfactors, hemicube, solve, subdivision
 
-CANDIDATE_BANDS = (3, 4, 5, 6, 8, 10, 13, 19, 25, 38, 76)
+#: Initial patch size of each built-in scene, in its units (mm, m).
+MESH = {"cornell": 140.0, "lounge": 1.0}
 
 
 class Setup:
-    """A meshed scene with its form factors and spectra, ready to solve with any transfer."""
+    """A meshed scene with its form factors and spectra, ready to solve in any representation."""
 
     def __init__(
         self,
@@ -39,7 +41,7 @@ class Setup:
         log = log or (lambda msg: None)
         self.scene = load_scene(name)
         self.light = light or self.scene.default_light
-        size = size or (140.0 if name == "cornell" else 1.0)
+        size = size or MESH.get(name, 1.0)
         t = time.perf_counter()
         self.patches = subdivision.refine(self.scene, size, tol=tol, levels=levels)
         log(f"{name}: {len(self.patches)} patches (mesh {size:g}, refine tol {tol:g})")
@@ -53,64 +55,61 @@ class Setup:
             b.finish()
         self.ff_seconds = time.perf_counter() - t
         log(f"form factors ({method}) in {self.ff_seconds:.1f} s")
-        self.threshold, self.cm = threshold, spectra.colorimetry(space)
+        self.threshold = threshold
+        self.spectra = reps.scene_spectra(self.scene, self.light, space)
+        self.cm = self.spectra.cm
         self.area = self.patches.area
-        rho = np.array([spectra.reflectance(m) for m in self.patches.materials])[self.patches.material]  # (P, N)
-        self.rho_spectral, self.spd = rho, spectra.light_spd(self.light)
         self.emission = self.patches.emission  # radiance factor per patch
-        self.rho_rgb = self.cm.rgb(rho * spectra.light_spd("white"))
-        self.E_rgb = self.emission[:, None] * self.cm.rgb(self.spd)
         self.mask = (self.emission == 0) & np.array([q.visible for q in self.patches.quads])
+        surfaces = self.scene.surfaces
+        self.surface = np.array([surfaces.index(q.surface) for q in self.patches.quads])
 
-    def rgb(self, method: str, K=None, progress=None) -> tuple[np.ndarray, solve.Solution]:
-        """``progress(fraction)``: see :func:`solve.progressive`."""
-        R = solve.operators(self.rho_rgb, method, K)
-        sol = solve.progressive(self.F, self.E_rgb, R, self.area, self.threshold, progress=progress)
-        return sol.B, sol
+    def paths(self, depth: int = 2) -> reps.Paths:
+        """The scene's light paths up to ``depth`` reflections (what ``samples`` and ``basis`` fit on)."""
+        return reps.paths(self.spectra, depth)
 
-    def spectral(self, n_or_edges=76, progress=None) -> tuple[np.ndarray, solve.Solution]:
-        """All n bands in one solve (B is (P, n)); ``progress(fraction)``: see :func:`solve.progressive`."""
-        b = spectra.bands(n_or_edges, self.cm)
-        E = self.emission[:, None] * (b.average @ self.spd)[None]
-        rho = self.rho_spectral @ b.average.T
-        R = solve.operators(rho, "spectral")
-        sol = solve.progressive(self.F, E, R, self.area, self.threshold, progress=progress)
-        return sol.B @ b.weights, sol
+    def representation(self, spec: str, K=None) -> reps.Representation:
+        return reps.build(spec, self.spectra, K=K, fit=self.paths(2))
+
+    def operators(self, rep: reps.Representation) -> np.ndarray:
+        """Each patch's reflection operator: (P, k) for a diagonal representation, else (P, k, k)."""
+        return (rep.diagonals if rep.diagonal else rep.reflect)[self.patches.material]
+
+    def solve(self, rep: reps.Representation, progress=None) -> tuple[np.ndarray, solve.Solution]:
+        """The radiosity in ``rep``: (P, 3) RGB and the solver's :class:`~solve.Solution` (``progress``:
+        see :func:`solve.progressive`)."""
+        E = self.emission[:, None] * rep.emit[None]
+        sol = solve.progressive(self.F, E, self.operators(rep), self.area, self.threshold, progress=progress)
+        return sol.B @ rep.to_rgb, sol
+
+    def balance(self, rep: reps.Representation, sol: solve.Solution) -> solve.Balance:
+        """The energy balance of ``rep``'s solution in luminance (Y of each coefficient)."""
+        E = self.emission[:, None] * rep.emit[None]
+        return solve.energy_balance(self.F, sol, E, self.operators(rep), self.area, self.cm.xyz(rep.to_rgb)[:, 1])
+
+    def white_y(self, ref) -> float:
+        """Lab's white: the reference's 99th percentile luminance over the visible, non-emitting patches."""
+        return float(np.percentile(self.cm.xyz(ref[self.mask])[:, 1], 99))
 
     def delta_e(self, rgb, ref) -> np.ndarray:
-        """ΔE00 per patch (over ``mask``) with Lab's white at the reference's 99th percentile luminance."""
-        white_y = float(np.percentile(self.cm.xyz(ref[self.mask])[:, 1], 99))
-        return self.cm.delta_e00(rgb[self.mask], ref[self.mask], white_y)
+        """ΔE00 per patch (over ``mask``) against ``ref``."""
+        return self.cm.delta_e00(rgb[self.mask], ref[self.mask], self.white_y(ref))
 
     def stats(self, de) -> dict:
         a = self.area[self.mask]
         return {"mean": float((de * a).sum() / a.sum()), "p95": float(np.percentile(de, 95)), "max": float(de.max())}
 
+    def per_surface(self, de) -> dict:
+        """{surface: area-weighted mean ΔE00 and max} over the visible, non-emitting patches of each."""
+        a, s = self.area[self.mask], self.surface[self.mask]
+        out = {}
+        for i, name in enumerate(self.scene.surfaces):
+            at = s == i
+            if at.any():
+                out[name] = {"mean": float((de[at] * a[at]).sum() / a[at].sum()), "max": float(de[at].max())}
+        return out
 
-def choose_bands(setup: Setup, bound: float = 1.0, fine=None) -> tuple[int, dict]:
-    """The fewest equal bands whose solution stays within ``bound`` ΔE00 (max over patches) of 76 bands."""
-    fine = setup.spectral(76)[0] if fine is None else fine
-    errors = {}
-    for n in CANDIDATE_BANDS:
-        errors[n] = float(setup.delta_e(setup.spectral(n)[0], fine).max())
-        if errors[n] <= bound:
-            return n, errors
-    return 76, errors
 
-
-def best_four_bands(setup: Setup, fine, rounds: int = 3) -> tuple[tuple, float]:
-    """Four bands whose three inner edges are moved one at a time (coordinate descent on the 4 nm grid)
-    to minimise the max ΔE00 against the fine solution: the best case for "four well-chosen samples"."""
-    N = len(spectra.GRID)
-    edges = list(np.linspace(0, N, 5).round().astype(int))
-    err = lambda e: float(setup.delta_e(setup.spectral(e)[0], fine).max())  # noqa: E731
-    best = err(edges)
-    for _ in range(rounds):
-        for k in (1, 2, 3):
-            for pos in range(edges[k - 1] + 1, edges[k + 1], 2):
-                trial = edges.copy()
-                trial[k] = pos
-                e = err(trial)
-                if e < best:
-                    best, edges = e, trial
-    return tuple(int(e) for e in edges), best
+def full_solution(setup: Setup, progress=None) -> tuple[np.ndarray, solve.Solution]:
+    """The reference: every measured sample (76 bands of one sample)."""
+    return setup.solve(reps.full(setup.spectra), progress=progress)

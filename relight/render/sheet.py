@@ -55,6 +55,16 @@ def compare(images: dict, reference: str, mask: np.ndarray, cm) -> tuple[dict, d
     return maps, stats
 
 
+def per_surface(de: np.ndarray, surface: np.ndarray, mask: np.ndarray, names) -> dict:
+    """{surface name: {mean, max}} of a ΔE00 map over the pixels of ``mask`` showing each surface."""
+    out = {}
+    for i, name in enumerate(names):
+        at = mask & (surface == i)
+        if at.any():
+            out[name] = {"mean": float(de[at].mean()), "max": float(de[at].max())}
+    return out
+
+
 def _display(rgb: np.ndarray, exposure: float) -> np.ndarray:
     """Linear RGB -> sRGB-encoded [0, 1] for the PNG sheet."""
     x = np.clip(rgb * exposure, 0.0, 1.0)

@@ -75,6 +75,11 @@ def light_spd(name: str) -> np.ndarray:
     return spd * (ybar @ d65) / (ybar @ spd)
 
 
+def cmfs() -> np.ndarray:
+    """(N, 3) CIE 1931 2° x̄ȳz̄ on GRID."""
+    return _cmfs()
+
+
 @functools.lru_cache(maxsize=1)
 def _cmfs() -> np.ndarray:
     import colour
@@ -93,14 +98,32 @@ class Colorimetry:
     @functools.cached_property
     def sample_weights(self) -> np.ndarray:
         """(N, 3): RGB of a unit spectral sample, so that rgb(S) = S @ sample_weights."""
-        raw = _cmfs() * STEP @ np.linalg.inv(self.rgb_to_xyz).T
-        return raw / (light_spd("white") @ raw)
+        return self._raw / self._white_raw
+
+    @functools.cached_property
+    def _raw(self) -> np.ndarray:
+        return _cmfs() * STEP @ np.linalg.inv(self.rgb_to_xyz).T
+
+    @functools.cached_property
+    def _white_raw(self) -> np.ndarray:
+        return light_spd("white") @ self._raw
+
+    @functools.cached_property
+    def xyz_matrix(self) -> np.ndarray:
+        """(3, 3): RGB -> XYZ, the exact inverse of :meth:`rgb` on spectra (D65's Y = 1): the D65 -> (1, 1, 1)
+        normalisation undone, so that every working space gives a spectrum the same XYZ."""
+        y_white = float(light_spd("white") @ _cmfs()[:, 1] * STEP)
+        return self.rgb_to_xyz * (self._white_raw / y_white)[None, :]
 
     def rgb(self, spd) -> np.ndarray:
         return np.asarray(spd) @ self.sample_weights
 
     def xyz(self, rgb) -> np.ndarray:
-        return np.asarray(rgb) @ self.rgb_to_xyz.T
+        return np.asarray(rgb) @ self.xyz_matrix.T
+
+    def to_space(self, rgb, other: Colorimetry) -> np.ndarray:
+        """RGB of this space as RGB of ``other`` (through XYZ)."""
+        return self.xyz(rgb) @ np.linalg.inv(other.xyz_matrix).T
 
     def delta_e00(self, rgb, ref, white_y: float) -> np.ndarray:
         """CIE ΔE00 between RGB images, in CIELAB relative to D65 scaled to luminance ``white_y``."""

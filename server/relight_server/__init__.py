@@ -4,9 +4,11 @@
 - :mod:`.limits`: the limits, from flags, ``RELIGHT_SERVER_*`` variables or defaults;
 - :mod:`.app`: the endpoints; :mod:`.uploads`: streamed, size- and magic-checked uploads;
 - :mod:`.problems`: RFC 9457 problem documents, one type per error type of :mod:`relight.errors`;
-- :mod:`.workers`: admission control and deadlines over :class:`relight.pool.WorkerPool`;
+- :mod:`.workers`: admission control, deadlines and the workers' health over :class:`relight.pool.WorkerPool`;
 - :mod:`.jobs`: what runs in the workers (header checks, the relight of one file, the OCIO export);
-- :mod:`.metrics`: Prometheus text.
+- :mod:`.connections`: the HTTP connections under the app (uvicorn's h11 protocol with header timeout,
+  connection limit, early replies that close, problem documents), rate-limited logs, the client going away;
+- :mod:`.access`: the API key, checked before routing; :mod:`.metrics`: Prometheus, bounded labels.
 
 Only :mod:`.cli` and :mod:`.limits` are light; FastAPI, uvicorn, OpenImageIO and numba load when the
 server starts. The service uses only relight's public modules.

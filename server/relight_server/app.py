@@ -30,8 +30,11 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from relight.errors import RelightError
 from relight.request import RelightRequest, parse_rgb
 
-from . import jobs
+from . import jobs, page
+from .access import KeyCheck
+from .connections import ReceiveWatch, quiet_logs
 from .limits import Limits
+from .metrics import CONTENT_TYPE as METRICS_TYPE
 from .metrics import Metrics, MetricsMiddleware
 from .problems import CLOSE_CONNECTION, PROBLEM_TYPE, SCHEMA, Problem, from_error, openapi_responses
 from .uploads import FORMATS, IMAGE_TYPES, Upload, receive_image
@@ -45,8 +48,10 @@ Source = Annotated[str, Query(alias="from", max_length=200, description="old ill
 Target = Annotated[str, Query(alias="to", max_length=200, description="new illuminant, same forms")]
 
 
-def relight_request(source, target, space, method, input_space, coefficients, alpha, blend) -> RelightRequest:
+def relight_request(source, target, space, method, input_space, coefficients, alpha, blend, config=None):
     """The checked request of /v1/relight and /v1/ocio/export; a typed UsageError names the bad parameter."""
+    if config is not None and not config.startswith("ocio://"):  # a built-in config, never a server file
+        raise Problem("bad-parameter", "config takes an ocio:// URI of a built-in OCIO config, not a file")
     return RelightRequest(
         source,
         target,
@@ -56,6 +61,7 @@ def relight_request(source, target, space, method, input_space, coefficients, al
         coefficients=coefficients,
         alpha=parse_rgb(alpha, "alpha") if alpha is not None else None,
         blend=blend,
+        config=config,
     ).checked(files=False)
 
 
@@ -84,7 +90,10 @@ class Service:
     async def lifespan(self, app):
         self.root = tempfile.mkdtemp(prefix="relight-server-")
         os.chmod(self.root, 0o700)
-        self.workers = self.metrics.pool = Workers(self.limits)
+        quiet_logs()  # no client may flood the log (accept() and EMFILE, bad requests)
+        heartbeats = os.path.join(self.root, "heartbeats")
+        os.mkdir(heartbeats, 0o700)
+        self.workers = self.metrics.pool = Workers(self.limits, heartbeats=heartbeats)
         try:
             loop = asyncio.get_running_loop()
             await asyncio.gather(self.workers.start(), loop.run_in_executor(None, _warm_parent))
@@ -172,6 +181,7 @@ async def relight_endpoint(
     coefficients: OptionalText = None,
     alpha: OptionalText = None,
     blend: float | None = None,
+    config: Annotated[str | None, Query(max_length=200, description="an ocio:// URI of a built-in config")] = None,
     format: Annotated[Literal["exr", "input"], Query(description="exr (default), or the input's own format")] = "exr",
     pixel_type: Annotated[
         Literal["input", "half", "float"],
@@ -181,7 +191,7 @@ async def relight_endpoint(
     service = _service(request)
     deadline = time.monotonic() + service.limits.timeout_s
     service.authorise(request)
-    relight = await service.request(source, target, space, method, input_space, coefficients, alpha, blend)
+    relight = await service.request(source, target, space, method, input_space, coefficients, alpha, blend, config)
     with service.workers.admit():
         upload = Upload(service.root)
         try:
@@ -230,6 +240,7 @@ async def export_endpoint(
     coefficients: OptionalText = None,
     alpha: OptionalText = None,
     blend: float | None = None,
+    config: Annotated[str | None, Query(max_length=200, description="an ocio:// URI of a built-in config")] = None,
     name: Annotated[str | None, Query(max_length=100, pattern=r"^[A-Za-z0-9_.][A-Za-z0-9_.\-]*$")] = None,
     archive: bool = False,
     lmt: bool = False,
@@ -237,7 +248,7 @@ async def export_endpoint(
     service = _service(request)
     deadline = time.monotonic() + service.limits.timeout_s
     service.authorise(request)
-    relight = await service.request(source, target, space, method, None, coefficients, alpha, blend)
+    relight = await service.request(source, target, space, method, None, coefficients, alpha, blend, config)
     with service.workers.admit():
         folder = Upload(service.root)
         try:
@@ -274,6 +285,7 @@ async def illuminants_endpoint(request: Request) -> list[str]:
 
 
 @router.get("/healthz", summary="Liveness and worker state")
+@router.head("/healthz", include_in_schema=False)  # load balancers' checks; the same answer without its body
 async def healthz(request: Request) -> dict:
     service = _service(request)
     workers = service.workers
@@ -290,14 +302,14 @@ async def healthz(request: Request) -> dict:
 
 @router.get(
     "/metrics",
-    summary="Prometheus metrics (text format 0.0.4)",
+    summary="Prometheus metrics (text format, prometheus_client)",
     response_class=Response,
     responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}, **openapi_responses("unauthorized")},
 )
 async def metrics_endpoint(request: Request):
     service = _service(request)
     service.authorise(request)
-    return Response(service.metrics.render(), media_type="text/plain; version=0.0.4; charset=utf-8")
+    return Response(service.metrics.render(), media_type=METRICS_TYPE)
 
 
 # --- errors -----------------------------------------------------------------------------------------
@@ -363,6 +375,10 @@ def create_app(limits: Limits | None = None, api_key: str | None = None) -> Fast
     )
     app.state.service = service
     app.state.limits = service.limits
+    # outermost last: the metrics count every request (routed, or refused by the key), the key is checked
+    # before routing and validation, and ReceiveWatch lets a job see its client go (connections.py)
+    app.add_middleware(ReceiveWatch)
+    app.add_middleware(KeyCheck, key=api_key, on_reject=service.metrics.reject)
     app.add_middleware(MetricsMiddleware, metrics=service.metrics)
     app.add_exception_handler(Problem, problem_handler)
     app.add_exception_handler(RelightError, relight_error_handler)
@@ -370,6 +386,7 @@ def create_app(limits: Limits | None = None, api_key: str | None = None) -> Fast
     app.add_exception_handler(StarletteHTTPException, http_handler)
     app.add_exception_handler(Exception, bug_handler)
     app.include_router(router)
+    page.install(app)  # the web page at / and its endpoints (page.py)
     app.openapi = functools.partial(_openapi, app, api_key is not None)
     return app
 

@@ -1,9 +1,13 @@
 """What runs in the service's worker processes: untrusted files are decoded where a crash harms only a worker.
 
 The workers are :class:`relight.pool.WorkerPool`'s (spawned, an address-space limit, a share of the
-cores, dying with the server). :func:`init_worker` is their initializer: OpenImageIO's
-``try_all_readers`` off (the reader is the one the magic-chosen extension names) and its ``limits:*``
-set to the service's, then a warm-up so the first request does not pay the imports and compiles.
+cores, dying with the server). :func:`init_worker` is their initializer: a heartbeat thread (the server
+replaces an idle worker that stops writing it), OpenImageIO's ``try_all_readers`` off (the reader is the
+one the magic-chosen extension names) and its ``limits:*`` set to the service's, then a warm-up so the
+first request does not pay the imports and compiles.
+
+Before any pixel is decoded, :func:`check_header` holds the whole file to the limits, all parts and MIP
+levels together (pixels, and the memory the relight will take, :func:`working_memory`), for every format.
 
 Jobs get paths the server chose (a private folder, random names); uploaded data never names a file.
 Every error a job raises is a :class:`relight.errors.RelightError` whose type says what went wrong
@@ -25,6 +29,7 @@ from relight.errors import (
     NotExportable,
     RelightError,
     UnsupportedInput,
+    UsageError,
     safe_text,
 )
 from relight.request import RelightRequest
@@ -33,6 +38,14 @@ from .limits import Limits
 
 #: Planners kept per worker (one per distinct request; each holds its planned matrices): an LRU.
 PLANNER_CACHE = 32
+
+#: A job's peak memory per byte of its pixels decoded as float32 (all parts and MIP levels), by how the file
+#: is relit: a single-part scanline EXR streamed band by band (a bounded band, about 27 MiB); a whole image
+#: read and relit by one matrix; a whole image relit through its encoding (sRGB PNG/JPEG: linearised, relit,
+#: encoded back) or per pixel. The largest measured peak RSS over decoded bytes x1.25, from
+#: ``python benchmarks/bench_server.py --memory-model`` (2048x2048 and 4096x4096 frames: EXR streamed
+#: 0.11-0.44; TIFF, HDR 2.00; per pixel, smits1999 on EXR 4.0; PNG 6.25-8.00, JPEG 8.00).
+WORKING_MEMORY = {"streamed": 0.55, "matrix": 2.5, "encoded": 10.0}
 
 _LIMITS: Limits | None = None
 _OIIO_LIMITS = ("limits:resolution", "limits:channels", "limits:imagesize_MB")
@@ -51,11 +64,17 @@ def imagesize_mb(limits: Limits) -> int:
     return max(1, limits.worker_memory_mb // 2)
 
 
-def init_worker(limits: Limits, warm: bool = True) -> None:
-    """The pool's initializer (after its thread and memory settings): OpenImageIO's reader policy and
-    limits, then the warm-up."""
+def init_worker(limits: Limits, warm: bool = True, heartbeats: str | None = None, every_s: float = 1.0) -> None:
+    """The pool's initializer (after its thread and memory settings): the heartbeat (a file named by this
+    worker's pid in ``heartbeats``, touched every ``every_s``), OpenImageIO's reader policy and limits,
+    then the warm-up."""
     global _LIMITS
     _LIMITS = limits
+    if heartbeats:
+        import threading
+
+        path = os.path.join(heartbeats, str(os.getpid()))
+        threading.Thread(target=_beat, args=(path, every_s), daemon=True, name="relight-heartbeat").start()
     import OpenImageIO as oiio
 
     oiio.attribute("try_all_readers", 0)
@@ -68,6 +87,18 @@ def init_worker(limits: Limits, warm: bool = True) -> None:
 def ready() -> int:
     """A no-op job: answered once a worker is initialised and warm; its pid."""
     return os.getpid()
+
+
+def _beat(path: str, every_s: float) -> None:
+    import time
+
+    while True:
+        try:
+            with open(path, "a"):
+                os.utime(path)
+        except OSError:  # the server's folder is gone: it is stopping
+            pass
+        time.sleep(every_s)
 
 
 # --- errors -----------------------------------------------------------------------------------------
@@ -145,7 +176,8 @@ def _header_limits_off():
 
 def check_header(path: str, expected_format: str, limits: Limits) -> tuple[str, list]:
     """The file's format and specs from its header alone; a typed error if it breaks a limit or the
-    allow-list (:class:`LimitExceeded`, :class:`UnsupportedInput`, :class:`InputError`)."""
+    allow-list (:class:`LimitExceeded`, :class:`UnsupportedInput`, :class:`InputError`). The pixel limit
+    is for the whole file: every part and MIP level together."""
     from relight.io import read_header
 
     with _header_limits_off():
@@ -158,7 +190,6 @@ def check_header(path: str, expected_format: str, limits: Limits) -> tuple[str, 
         raise InputError("the file holds no image")
     if len(specs) > limits.max_parts:
         raise LimitExceeded(f"{len(specs)} parts and MIP levels; the limit is {limits.max_parts}")
-    budget = imagesize_mb(limits)
     for i, spec in enumerate(specs):
         w, h, n = spec.width, spec.height, spec.nchannels
         if w < 1 or h < 1 or n < 1:
@@ -170,15 +201,53 @@ def check_header(path: str, expected_format: str, limits: Limits) -> tuple[str, 
                 f"part {i}'s display window is {spec.full_width}x{spec.full_height}; "
                 f"the limit is {limits.max_resolution} on each side"
             )
-        if w * h > limits.max_pixels:
-            raise LimitExceeded(f"part {i} has {w * h} pixels ({w}x{h}); the limit is {limits.max_pixels}")
         if n > limits.max_channels:
             raise LimitExceeded(f"part {i} has {n} channels; the limit is {limits.max_channels}")
-        if w * h * n * 4 > budget * 1024 * 1024:  # decoded as float32
-            raise LimitExceeded(f"part {i} needs {w * h * n * 4 >> 20} MiB decoded; the limit is {budget} MiB")
         if spec.deep:
             raise UnsupportedInput(f"part {i} is deep data, which relight does not relight")
+    pixels = sum(s.width * s.height for s in specs)
+    if pixels > limits.max_pixels:
+        where = f"{len(specs)} parts and MIP levels" if len(specs) > 1 else f"{specs[0].width}x{specs[0].height}"
+        raise LimitExceeded(f"the file has {pixels} pixels ({where}); the limit is {limits.max_pixels}")
     return format_name, specs
+
+
+def decoded_bytes(specs) -> int:
+    """The file's pixels decoded as float32, every part and MIP level."""
+    return sum(s.width * s.height * s.nchannels * 4 for s in specs)
+
+
+def working_memory(format_name: str, specs, recipe) -> tuple[int, str]:
+    """The estimated peak memory of relighting this file (bytes) and how it is relit (a key of
+    :data:`WORKING_MEMORY`); ``recipe`` is the plan of its first colour part, or None."""
+    from relight.io import streamable
+
+    if recipe is not None and recipe.matrix is not None:
+        how = "streamed" if streamable(format_name, specs) else "matrix"
+    else:
+        how = "encoded" if recipe is not None else "matrix"
+    return int(decoded_bytes(specs) * WORKING_MEMORY[how]), how
+
+
+def check_memory(path: str, format_name: str, specs, planner, limits: Limits) -> None:
+    """:class:`LimitExceeded` when relighting the file would take more than :func:`imagesize_mb`, from
+    its header and its plan (planned from the header; nothing decoded)."""
+    import numpy as np
+
+    from relight.pipeline import recipe_for
+
+    with _header_limits_off():
+        recipe = recipe_for(path, planner)
+    if recipe is not None and recipe.matrix is not None and not np.isfinite(recipe.matrix).all():
+        raise UsageError("the planned relight matrix is not finite: check the lights")  # never Inf/NaN pixels
+    need, how = working_memory(format_name, specs, recipe)
+    budget = imagesize_mb(limits) << 20
+    if need > budget:
+        ways = {"streamed": "streamed", "matrix": "read whole", "encoded": "relit through its encoding"}
+        raise LimitExceeded(
+            f"relighting the file would take about {need >> 20} MiB ({decoded_bytes(specs) >> 20} MiB of pixels "
+            f"as float32 in {len(specs)} part(s) and MIP level(s), {ways[how]}); a worker allows {budget >> 20} MiB"
+        )
 
 
 @functools.lru_cache(maxsize=PLANNER_CACHE)
@@ -213,8 +282,10 @@ def relight_job(src: str, dst: str, expected_format: str, request: RelightReques
     from relight.frames import Task
     from relight.pipeline import relight_file
 
-    check_header(src, expected_format, _LIMITS)
-    recipe = relight_file(Task(0, src, dst), _planner(request))
+    format_name, specs = check_header(src, expected_format, _LIMITS)
+    planner = _planner(request)
+    check_memory(src, format_name, specs, planner, _LIMITS)
+    recipe = relight_file(Task(0, src, dst), planner)
     if pixel_type:
         _convert_pixel_type(dst, pixel_type)
     return {"warnings": list(recipe.warnings) if recipe is not None else []}

@@ -2,7 +2,9 @@
 
 Every limit has a flag (``--max-body-mb``) and an environment variable (``RELIGHT_SERVER_MAX_BODY_MB``);
 a flag wins over the variable, which wins over the default. The defaults are safe for a workstation:
-bound memory, time and concurrency, and accept only the five image formats relight is for.
+bound memory, time, connections and concurrency, and accept only the five image formats relight is for.
+The workers' memory limit defaults to a share of the machine's memory (its cgroup's limit, in a
+container) among the jobs: :func:`default_worker_memory_mb`.
 """
 
 from __future__ import annotations
@@ -53,28 +55,70 @@ def _default_jobs() -> int:
     return max(1, min(4, cores()))
 
 
+#: The share of the machine's memory the workers' address-space limits add up to, by default.
+WORKER_MEMORY_SHARE = 0.75
+#: No worker gets less by default: a warm worker's address space alone is about 0.7 GiB.
+MIN_WORKER_MEMORY_MB = 2048
+
+
+def machine_memory_mb() -> int:
+    """The memory this process may use, in MiB: the machine's, or its cgroup's limit when lower."""
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):  # v2, v1
+        try:
+            with open(path) as f:
+                text = f.read().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            total = min(total, int(text))
+    return total >> 20
+
+
+def default_worker_memory_mb(jobs: int) -> int:
+    """Each worker's address-space limit by default: :data:`WORKER_MEMORY_SHARE` of the machine's memory
+    shared among ``jobs`` workers, at least :data:`MIN_WORKER_MEMORY_MB`."""
+    return max(MIN_WORKER_MEMORY_MB, int(machine_memory_mb() * WORKER_MEMORY_SHARE) // max(1, jobs))
+
+
 @dataclass(frozen=True)
 class Limits:
     """What the service accepts and how much work it takes on. Sizes in MiB, times in seconds."""
 
     max_body_mb: float = 512.0  # request body, refused (413) while it streams in
-    max_pixels: int = 64 * 1024 * 1024  # width x height of any part (an 8K x 8K frame), from the header
+    max_pixels: int = 64 * 1024 * 1024  # width x height summed over all parts and MIP levels (one 8K x 8K frame)
     max_resolution: int = 16384  # width or height of any part's data window
     max_channels: int = 64  # channels of any part
     max_parts: int = 16  # subimages (EXR parts) and MIP levels together
     formats: tuple[str, ...] = KNOWN_FORMATS  # allowed formats, chosen by magic bytes
     timeout_s: float = 120.0  # per request: upload, queue wait and the job together
     jobs: int = _default_jobs()  # worker processes = CPU jobs at once
-    queue: int = 8  # requests that may wait for a worker; beyond: 503 + Retry-After
+    queue: int = 8  # requests with their body in that may wait for a worker; beyond: 503 + Retry-After
+    uploads: int = 32  # requests at once from their first byte to their answer; beyond: 503 at once
     retry_after_s: int = 5  # the Retry-After of a 503
-    worker_memory_mb: int = 8192  # RLIMIT_AS of each worker process (address space, not RSS)
+    worker_memory_mb: int = 0  # RLIMIT_AS of each worker (address space, not RSS); 0: default_worker_memory_mb
+    body_timeout_s: float = 30.0  # longest wait between two reads of a body (nginx's client_body_timeout: 60)
+    min_upload_rate_kib: float = 32.0  # KiB/s: a body must arrive by body_timeout_s + received / this rate
+    header_timeout_s: float = 20.0  # a request's line and headers, from the connection's opening (Apache's header=20)
+    keepalive_timeout_s: float = 5.0  # an idle keep-alive connection is closed after this
+    max_connections: int = 1000  # open connections; beyond, the oldest idle one is closed, else a 503
+    backlog: int = 2048  # connections the kernel queues before they are accepted (listen(2))
+    max_header_kb: int = 16  # request line and headers, in KiB (h11's max_incomplete_event_size); beyond: 431
+    health_interval_s: float = 5.0  # idle workers are checked this often; a stopped or silent one is replaced
 
     def __post_init__(self):
         object.__setattr__(self, "formats", _formats(",".join(self.formats)))
+        if not self.worker_memory_mb:
+            object.__setattr__(self, "worker_memory_mb", default_worker_memory_mb(self.jobs))
 
     @property
     def max_body_bytes(self) -> int:
         return int(self.max_body_mb * 1024 * 1024)
+
+    @property
+    def min_upload_rate(self) -> float:
+        """Bytes per second."""
+        return self.min_upload_rate_kib * 1024
 
 
 _PARSERS = {
@@ -87,22 +131,44 @@ _PARSERS = {
     "timeout_s": _positive_float,
     "jobs": _positive_int,
     "queue": _non_negative_int,
+    "uploads": _positive_int,
     "retry_after_s": _positive_int,
     "worker_memory_mb": _positive_int,
+    "body_timeout_s": _positive_float,
+    "min_upload_rate_kib": _positive_float,
+    "header_timeout_s": _positive_float,
+    "keepalive_timeout_s": _positive_float,
+    "max_connections": _positive_int,
+    "backlog": _positive_int,
+    "max_header_kb": _positive_int,
+    "health_interval_s": _positive_float,
 }
 
 _HELP = {
     "max_body_mb": "largest request body in MiB, refused with 413 while it streams in",
-    "max_pixels": "largest width x height of any image part, checked from the header before decoding",
+    "max_pixels": "most pixels (width x height) in a file, all parts and MIP levels together, from the header",
     "max_resolution": "largest width or height of any image part",
     "max_channels": "most channels in any image part",
     "max_parts": "most subimages (EXR parts) and MIP levels in a file",
     "formats": f"allowed input formats, by magic bytes (subset of {','.join(KNOWN_FORMATS)})",
     "timeout_s": "per-request time limit in seconds (upload, queue wait and relight)",
     "jobs": "worker processes: image jobs run at once",
-    "queue": "requests that may wait for a worker; beyond that, 503 with Retry-After",
+    "queue": "requests whose body has arrived that may wait for a worker; beyond that, 503 with Retry-After",
+    "uploads": "requests at once, from their first byte to their answer (uploading, queued or running); "
+    "beyond that, 503 at once",
     "retry_after_s": "the Retry-After seconds of a 503",
-    "worker_memory_mb": "address-space limit of each worker process in MiB (RLIMIT_AS)",
+    "worker_memory_mb": "address-space limit of each worker process in MiB (RLIMIT_AS); a file whose estimated "
+    "working memory is over half of it is refused from its header",
+    "body_timeout_s": "longest wait in seconds between two reads of a request body (408)",
+    "min_upload_rate_kib": "slowest upload in KiB/s: a body must have arrived by body-timeout + received / "
+    "rate seconds (408)",
+    "header_timeout_s": "seconds a request's line and headers may take from the connection's opening (on a kept-alive "
+    "connection: from the next request's first byte); 408, closed",
+    "keepalive_timeout_s": "seconds an idle keep-alive connection stays open",
+    "max_connections": "open connections; beyond that the oldest idle one is closed, else the new one gets 503",
+    "backlog": "connections the kernel queues before the server accepts them (listen backlog)",
+    "max_header_kb": "largest request line and headers in KiB (431)",
+    "health_interval_s": "seconds between checks of the workers: one stopped, or idle without a heartbeat, is replaced",
 }
 
 
@@ -120,6 +186,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for f in fields(Limits):
         default = getattr(defaults, f.name)
         shown = ",".join(default) if isinstance(default, tuple) else default
+        if f.name == "worker_memory_mb":
+            shown = f"{WORKER_MEMORY_SHARE:g} of the memory / jobs, at least {MIN_WORKER_MEMORY_MB}; here {shown}"
         parser.add_argument(
             flag_name(f.name),
             dest=f"limit_{f.name}",

@@ -1,104 +1,118 @@
-"""Prometheus metrics in the text exposition format (0.0.4), written by hand: no client library needed."""
+"""Prometheus metrics with bounded labels, exposed with ``prometheus_client`` (a registry per app).
+
+Every label takes a bounded set of values, whatever a client sends: the method is one of :data:`METHODS`
+or ``other``; the route is the path template of the app's route that matches (``/v1/relight``,
+``/static``), or ``other``; the status is the one the app answered. A request is counted once it has
+been routed and answered, unauthenticated ones included (the route table, not the raw path, names it).
+"""
 
 from __future__ import annotations
 
-import threading
 import time
-from collections import defaultdict
+
+from prometheus_client import (
+    CONTENT_TYPE_LATEST,
+    CollectorRegistry,
+    Counter,
+    Gauge,
+    Histogram,
+    disable_created_metrics,
+    generate_latest,
+)
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+from starlette.routing import Match
 
 BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 120.0)
-_ROUTES = {"/v1/relight", "/v1/ocio/export", "/v1/methods", "/v1/spaces", "/v1/illuminants", "/healthz", "/metrics"}
+#: HTTP methods labelled as themselves; any other token is "other".
+METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "DELETE", "PATCH", "OPTIONS"})
+OTHER = "other"
+CONTENT_TYPE = CONTENT_TYPE_LATEST
 
 
-def _route(path: str) -> str:
-    """A bounded label: the known routes, the docs, else "other" (no label per scanned URL)."""
-    if path in _ROUTES:
-        return path
-    if path in ("/docs", "/openapi.json", "/redoc", "/docs/oauth2-redirect"):
-        return "docs"
-    return "other"
+def route_label(scope) -> str:
+    """The path template of the route that serves ``scope`` (also one refused before routing), else other."""
+    route = scope.get("route")
+    if route is not None and getattr(route, "path", None):
+        return route.path
+    app = scope.get("app")
+    for candidate in getattr(getattr(app, "router", None), "routes", ()):
+        try:
+            match, _ = candidate.matches(scope)
+        except Exception:  # a route that cannot judge this scope does not name it
+            continue
+        if match is not Match.NONE:
+            return getattr(candidate, "path", None) or OTHER
+    return OTHER
 
 
-def _escape(value: str) -> str:
-    return value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+class _PoolCollector:
+    """The workers' state, read when scraped."""
+
+    GAUGES = (
+        ("relight_workers", "Worker processes alive.", "alive"),
+        ("relight_jobs_running", "Image jobs running in workers.", "running"),
+        ("relight_jobs_admitted", "Requests with their body in, running or queued.", "admitted"),
+        ("relight_requests_held", "Requests holding a place, from their first byte to their answer.", "held"),
+    )
+    COUNTERS = (
+        ("relight_worker_restarts", "Workers started to replace others (dead, past their time, hung).", "restarts"),
+        ("relight_workers_unhealthy", "Workers found stopped, or idle and silent, and killed.", "unhealthy"),
+    )
+
+    def __init__(self, metrics: Metrics):
+        self.metrics = metrics
+
+    def collect(self):
+        pool = self.metrics.pool
+        if pool is None:
+            return
+        for family, table in ((GaugeMetricFamily, self.GAUGES), (CounterMetricFamily, self.COUNTERS)):
+            for name, help_text, attribute in table:
+                value = getattr(pool, attribute)
+                yield family(name, help_text, value=float(value() if callable(value) else value))
 
 
 class Metrics:
-    def __init__(self):
-        self._lock = threading.Lock()
-        self.requests: dict = defaultdict(int)  # (method, route, status) -> count
-        self.latency: dict = {}  # route -> [bucket counts..., +Inf], sum, count
-        self.rejections: dict = defaultdict(int)  # reason -> count
-        self.in_flight = 0
-        self.pool = None
+    """The service's metrics; :meth:`render` is the exposition text."""
 
-    def observe(self, method: str, path: str, status: int, seconds: float) -> None:
-        route = _route(path)
-        with self._lock:
-            self.requests[(method, route, str(status))] += 1
-            counts, total = self.latency.setdefault(route, ([0] * (len(BUCKETS) + 1), [0.0]))
-            for i, edge in enumerate(BUCKETS):
-                if seconds <= edge:
-                    counts[i] += 1
-            counts[-1] += 1
-            total[0] += seconds
+    def __init__(self):
+        disable_created_metrics()  # no *_created series: half the text, nothing a scraper needs
+        self.registry = CollectorRegistry()
+        r = self.registry
+        self.requests = Counter(
+            "relight_http_requests",
+            "HTTP requests by method, route and status.",
+            ["method", "route", "status"],
+            registry=r,
+        )
+        self.latency = Histogram(
+            "relight_http_request_duration_seconds",
+            "Request latency, to the last byte sent.",
+            ["route"],
+            buckets=BUCKETS,
+            registry=r,
+        )
+        self.in_flight = Gauge("relight_http_requests_in_flight", "Requests being answered now.", registry=r)
+        self.rejections = Counter(
+            "relight_rejections", "Requests and connections refused by a limit, by reason.", ["reason"], registry=r
+        )
+        self.pool = None  # the Workers, once started
+        r.register(_PoolCollector(self))
+
+    def observe(self, method: str, route: str, status: int, seconds: float) -> None:
+        method = method if method in METHODS else OTHER
+        self.requests.labels(method, route, str(status)).inc()
+        self.latency.labels(route).observe(seconds)
 
     def reject(self, reason: str) -> None:
-        with self._lock:
-            self.rejections[reason] += 1
+        self.rejections.labels(reason).inc()
 
-    def render(self) -> str:
-        lines = []
-        with self._lock:
-            lines += [
-                "# HELP relight_http_requests_total HTTP requests by method, route and status.",
-                "# TYPE relight_http_requests_total counter",
-            ]
-            for (method, route, status), n in sorted(self.requests.items()):
-                lines.append(
-                    f'relight_http_requests_total{{method="{_escape(method)}",route="{route}",status="{status}"}} {n}'
-                )
-            lines += [
-                "# HELP relight_http_request_duration_seconds Request latency, to the last byte sent.",
-                "# TYPE relight_http_request_duration_seconds histogram",
-            ]
-            for route, (counts, total) in sorted(self.latency.items()):
-                for edge, n in zip((*map(str, BUCKETS), "+Inf"), counts, strict=True):
-                    lines.append(f'relight_http_request_duration_seconds_bucket{{route="{route}",le="{edge}"}} {n}')
-                lines.append(f'relight_http_request_duration_seconds_sum{{route="{route}"}} {total[0]:.6f}')
-                lines.append(f'relight_http_request_duration_seconds_count{{route="{route}"}} {counts[-1]}')
-            lines += [
-                "# HELP relight_http_requests_in_flight Requests being answered now.",
-                "# TYPE relight_http_requests_in_flight gauge",
-                f"relight_http_requests_in_flight {self.in_flight}",
-            ]
-            lines += [
-                "# HELP relight_rejections_total Requests refused by a limit, by reason.",
-                "# TYPE relight_rejections_total counter",
-            ]
-            for reason, n in sorted(self.rejections.items()):
-                lines.append(f'relight_rejections_total{{reason="{reason}"}} {n}')
-        pool = self.pool
-        if pool is not None:
-            lines += [
-                "# HELP relight_workers Worker processes alive.",
-                "# TYPE relight_workers gauge",
-                f"relight_workers {pool.alive()}",
-                "# HELP relight_jobs_running Image jobs running in workers.",
-                "# TYPE relight_jobs_running gauge",
-                f"relight_jobs_running {pool.running}",
-                "# HELP relight_jobs_admitted Requests running or queued.",
-                "# TYPE relight_jobs_admitted gauge",
-                f"relight_jobs_admitted {pool.admitted}",
-                "# HELP relight_worker_restarts_total Workers replaced after dying or running past the limit.",
-                "# TYPE relight_worker_restarts_total counter",
-                f"relight_worker_restarts_total {pool.restarts}",
-            ]
-        return "\n".join(lines) + "\n"
+    def render(self) -> bytes:
+        return generate_latest(self.registry)
 
 
 class MetricsMiddleware:
-    """Pure ASGI: counts every HTTP request by its final status and times it to the last body byte."""
+    """Pure ASGI: counts every HTTP request by method, route and final status, timed to the last byte."""
 
     def __init__(self, app, metrics: Metrics):
         self.app = app
@@ -109,9 +123,7 @@ class MetricsMiddleware:
             return await self.app(scope, receive, send)
         start = time.perf_counter()
         status = {"code": 500}
-        m = self.metrics
-        with m._lock:
-            m.in_flight += 1
+        self.metrics.in_flight.inc()
 
         async def send_wrapper(message):
             if message["type"] == "http.response.start":
@@ -121,6 +133,7 @@ class MetricsMiddleware:
         try:
             await self.app(scope, receive, send_wrapper)
         finally:
-            with m._lock:
-                m.in_flight -= 1
-            m.observe(scope.get("method", ""), scope.get("path", ""), status["code"], time.perf_counter() - start)
+            self.metrics.in_flight.dec()
+            self.metrics.observe(
+                scope.get("method", ""), route_label(scope), status["code"], time.perf_counter() - start
+            )

@@ -19,16 +19,18 @@ KINDS = {
     # the request (relight.errors.UsageError and its kinds, and the service's own)
     "bad-parameter": (400, "Bad parameter"),
     "unknown-name": (400, "Unknown illuminant, space, method or coefficients"),
+    "bad-request": (400, "Malformed HTTP request"),  # what the HTTP parser refuses (server/connections.py)
     "empty-body": (400, "Empty body"),
     "bad-multipart": (400, "Malformed multipart body"),
     "incomplete-body": (400, "Incomplete body"),
     "unauthorized": (401, "Missing or wrong API key"),
     "not-found": (404, "Not found"),
     "method-not-allowed": (405, "Method not allowed"),
-    "request-timeout": (408, "Request body too slow"),
+    "request-timeout": (408, "Request too slow"),  # its headers, or its body (between reads, or on average)
     "output-exists": (409, "Output exists"),  # relight.errors.OutputExists: the service never names outputs
     "too-large": (413, "Too large"),
     "unsupported-format": (415, "Unsupported image format"),
+    "headers-too-large": (431, "Request headers too large"),
     # the file (relight.errors.InputError and its kinds)
     "unreadable-image": (422, "Unreadable image"),
     "unsupported-image": (422, "Image relight cannot relight"),
@@ -37,10 +39,13 @@ KINDS = {
     # (a structure the output format cannot hold); the server logs it, in case it is the disk
     "write-failed": (422, "The relit image could not be written"),
     # the service
+    "client-closed": (499, "Client closed the request"),  # nginx's 499: never sent, counted in the metrics
     "internal": (500, "Internal error"),
+    "not-implemented": (501, "Transfer coding not implemented"),  # h11's hint for an unknown Transfer-Encoding
     "overloaded": (503, "Service overloaded"),
     "timeout": (503, "Time limit exceeded"),
     "service-fault": (503, "Service fault"),
+    "too-many-connections": (503, "Too many connections"),
 }
 
 #: Kinds answered with Connection: close: the body may be partly unread, so do not keep reading it.

@@ -1,4 +1,9 @@
-"""Uploads: streamed into a private folder, checked for size while they stream and for format by magic bytes.
+"""Uploads: streamed into a private folder, checked for size and pace while they stream, for format by magic bytes.
+
+A body must keep coming: at most ``body_timeout_s`` between two reads, and on average at least
+``min_upload_rate_kib`` once past the first ``body_timeout_s`` (it must have arrived by
+``body_timeout_s + received / rate`` seconds, the rule of Apache's mod_reqtimeout), else 408; and all of
+it within the request's deadline. A multipart body must end with its closing boundary.
 
 The upload never names a path: each request gets a folder of random name under the server's private
 (0700) folder, holding ``in<ext>`` (the upload, its extension chosen by its magic bytes) and
@@ -59,8 +64,10 @@ class Upload:
         shutil.rmtree(self.folder, ignore_errors=True)
 
 
-async def _chunks(request: Request, limit: int, deadline: float):
-    """The body's chunks; 413 as soon as it passes ``limit``, 408 past ``deadline``."""
+async def _chunks(request: Request, limits: Limits, deadline: float):
+    """The body's chunks; 413 as soon as it passes the size limit, 408 when it comes too slowly (between
+    reads or on average) or past ``deadline``."""
+    limit = limits.max_body_bytes
     declared = request.headers.get("content-length")
     if declared is not None:
         try:
@@ -69,22 +76,38 @@ async def _chunks(request: Request, limit: int, deadline: float):
         except ValueError:
             raise Problem("bad-parameter", "Content-Length is not a number") from None
     total = 0
+    start = time.monotonic()
     stream = request.stream().__aiter__()
     while True:
-        remaining = deadline - time.monotonic()
+        now = time.monotonic()
+        by_rate = start + limits.body_timeout_s + total / limits.min_upload_rate  # mod_reqtimeout's rule
+        wait = min(deadline, by_rate, now + limits.body_timeout_s) - now
         try:
-            chunk = await asyncio.wait_for(stream.__anext__(), max(0.001, remaining))
+            chunk = await asyncio.wait_for(stream.__anext__(), max(0.001, wait))
         except StopAsyncIteration:
             return
         except ClientDisconnect:
             raise Problem("incomplete-body", "the client closed the connection before the body was complete") from None
         except (asyncio.TimeoutError, TimeoutError):
-            raise Problem("request-timeout", "the body did not arrive within the time limit") from None
+            raise _too_slow(time.monotonic(), start, total, deadline, by_rate, limits) from None
         total += len(chunk)
         if total > limit:
             raise Problem("too-large", f"the body is over the limit of {limit} bytes")
         if chunk:
             yield chunk
+
+
+def _too_slow(now: float, start: float, total: int, deadline: float, by_rate: float, limits: Limits) -> Problem:
+    if now >= deadline:
+        why = f"the body did not arrive within the time limit ({limits.timeout_s:g} s)"
+    elif now >= by_rate:
+        why = (
+            f"the body came too slowly: {total} bytes in {now - start:.1f} s; the slowest allowed is "
+            f"{limits.min_upload_rate_kib:g} KiB/s after the first {limits.body_timeout_s:g} s"
+        )
+    else:
+        why = f"nothing of the body arrived for {limits.body_timeout_s:g} s"
+    return Problem("request-timeout", why)
 
 
 class _Sink:
@@ -143,7 +166,7 @@ async def receive_image(request: Request, upload: Upload, limits: Limits, deadli
         if content_type.lower().startswith("multipart/form-data"):
             await _receive_multipart(request, content_type, sink, limits, deadline)
         else:
-            async for chunk in _chunks(request, limits.max_body_bytes, deadline):
+            async for chunk in _chunks(request, limits, deadline):
                 sink.write(chunk)
         sink.finish()
     except BaseException:
@@ -203,7 +226,7 @@ async def _receive_multipart(request, content_type, sink, limits, deadline) -> N
         },
     )
     try:
-        async for chunk in _chunks(request, limits.max_body_bytes, deadline):
+        async for chunk in _chunks(request, limits, deadline):
             parser.write(chunk)
         parser.finalize()
     except Problem:
@@ -212,3 +235,5 @@ async def _receive_multipart(request, content_type, sink, limits, deadline) -> N
         raise Problem("bad-multipart", f"malformed multipart body: {exc}") from None
     if not state["found"]:
         raise Problem("bad-multipart", "the multipart body has no file part (name it 'file')")
+    if not state["done"]:  # python-multipart's finalize() accepts a body cut short: refuse it here
+        raise Problem("bad-multipart", "the multipart body ends before its closing boundary (--boundary--)")

@@ -1,4 +1,4 @@
-"""The service's side of the worker pool: admission control, the per-request deadline, the workers' state.
+"""The service's side of the worker pool: admission control, the per-request deadline, the workers' health.
 
 The processes are :class:`relight.pool.WorkerPool`'s (the one crash-tolerant pool of relight): ``jobs``
 spawned workers, each with ``cores / jobs`` threads and the service's memory limit, initialised by
@@ -6,40 +6,58 @@ spawned workers, each with ``cores / jobs`` threads and the service's memory lim
 fails only the job it held and is replaced; a job past its request's deadline has its worker stopped
 and replaced. Here, on top of it:
 
-- admission: at most ``jobs + queue`` requests hold a place (uploading, waiting or running); beyond, 503
-  with ``Retry-After`` at once;
+- two places per request. :meth:`Workers.admit` holds one of ``uploads`` places from the request's first
+  byte to its answer (503 at once beyond). :meth:`Workers.run` takes one of ``jobs + queue`` places only
+  once the body has arrived (503 with ``Retry-After`` beyond): a slow upload holds no job's place;
 - the deadline: a job gets what is left of its request's time, waiting included;
+- the client: when it closes its connection, its job is cancelled (a waiting job never starts; a running
+  one has its worker stopped and replaced);
+- health: every ``health_interval_s`` each worker is checked: one that is stopped (SIGSTOP, a frozen
+  cgroup), or that is idle and has not written its heartbeat for :data:`SILENT_INTERVALS` intervals, is
+  killed, and the pool starts its replacement at once (a ping job), not when the next request waits;
 - the state that ``/healthz`` and ``/metrics`` report: workers alive, jobs running and queued, restarts.
 """
 
 from __future__ import annotations
 
 import asyncio
+import os
+import signal
+import sys
 import time
 
 from relight.errors import ServiceFault, WorkerDied
 from relight.pool import JobTimeout, WorkerPool, cores
 
 from . import jobs
+from .connections import client_gone
 from .limits import Limits
 from .problems import Problem
 
 READY_TIMEOUT_S = 180.0  # the workers' start and warm-up (imports, numba compiles) on a slow machine
+#: Health checks an idle worker may miss its heartbeat for before it counts as hung.
+SILENT_INTERVALS = 3
+#: A worker's heartbeat is written this often (seconds); at most the health interval.
+HEARTBEAT_S = 1.0
 
 
 class Workers:
     """``limits.jobs`` worker processes behind admission control; see the module's docstring."""
 
-    def __init__(self, limits: Limits, threads: int | None = None, warm: bool = True):
+    def __init__(self, limits: Limits, threads: int | None = None, warm: bool = True, heartbeats: str | None = None):
         self.limits = limits
         self.threads = threads or max(1, cores() // limits.jobs)
         self.warm = warm
-        self.admitted = 0  # requests holding a place: uploading, waiting or running
+        self.heartbeats = heartbeats  # the folder where each worker touches a file named by its pid
+        self.held = 0  # requests holding one of the `uploads` places: from their first byte to their answer
+        self.admitted = 0  # requests with a job's place: queued or running
         self.submitted = 0  # jobs handed to the pool and not done
+        self.unhealthy = 0  # workers killed because they were stopped, or idle and silent
         self._pool: WorkerPool | None = None
         self._pids: list[int] = []
         self._seen: set[int] = set()  # every worker pid seen: restarts = those beyond the first generation
         self._first: int = 0
+        self._watch: asyncio.Task | None = None
 
     # lifecycle
 
@@ -49,26 +67,100 @@ class Workers:
             threads=self.threads,
             memory_mb=self.limits.worker_memory_mb,
             initializer=jobs.init_worker,
-            initargs=(self.limits, self.warm),
+            initargs=(self.limits, self.warm, self.heartbeats, min(HEARTBEAT_S, self.limits.health_interval_s)),
         )
 
     async def start(self) -> None:
-        """Start the workers and wait until each is initialised and warm."""
+        """Start the workers, wait until each is initialised and warm, then watch their health."""
         self._pool = self._new_pool()
+        await self._fill()
+        self._first = len(self._seen)
+        self._watch = asyncio.get_running_loop().create_task(self._watch_health())
+
+    async def _fill(self) -> None:
+        """Wait until ``jobs`` workers are alive and warm (pings start the pool's replacements)."""
         deadline = time.monotonic() + READY_TIMEOUT_S
         ready: set[int] = set()
         while len(ready) < self.limits.jobs and time.monotonic() < deadline:
             # a job is answered only by a warm worker; a round per worker until each has answered one
             pings = [asyncio.wrap_future(self._pool.submit(jobs.ready)) for _ in range(self.limits.jobs)]
-            ready.update(await asyncio.wait_for(asyncio.gather(*pings), max(1.0, deadline - time.monotonic())))
+            results = await asyncio.wait_for(
+                asyncio.gather(*pings, return_exceptions=True), max(1.0, deadline - time.monotonic())
+            )
+            ready.update(r for r in results if isinstance(r, int))
             ready &= set(self._pool.pids())
         self._poll()
-        self._first = len(self._seen)
 
     async def close(self) -> None:
+        if self._watch is not None:
+            self._watch.cancel()
         pool, self._pool = self._pool, None
         if pool is not None:
             await asyncio.get_running_loop().run_in_executor(None, pool.stop)
+
+    # health
+
+    async def _watch_health(self) -> None:
+        filling: asyncio.Task | None = None
+        try:
+            while True:
+                await asyncio.sleep(self.limits.health_interval_s)
+                try:
+                    if self.check_health() and (filling is None or filling.done()):
+                        # the replacements start now, not when a request waits; the checks go on meanwhile
+                        filling = asyncio.get_running_loop().create_task(self._fill())
+                except Exception as exc:  # a check that fails must not end the watch
+                    print(f"relight-server: worker health check failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        finally:
+            if filling is not None:
+                filling.cancel()
+
+    def check_health(self) -> list[int]:
+        """Kill the workers that are stopped, or idle and silent past :data:`SILENT_INTERVALS` health
+        intervals; their pids (the pool replaces them)."""
+        import psutil
+
+        silent_after = SILENT_INTERVALS * self.limits.health_interval_s
+        idle = self.submitted == 0
+        killed = []
+        now = time.time()
+        for pid in self.pids():
+            try:
+                process = psutil.Process(pid)
+                stopped = process.status() in (psutil.STATUS_STOPPED, psutil.STATUS_TRACING_STOP)
+                beat = self._heartbeat(pid)
+                silent = idle and beat is not None and now - beat > silent_after
+                if stopped or silent:
+                    os.kill(pid, signal.SIGKILL)
+            except (psutil.Error, ProcessLookupError):  # gone already: the pool replaces it
+                continue
+            if stopped or silent:
+                killed.append(pid)
+                self.unhealthy += 1
+                how = "stopped" if stopped else f"idle without a heartbeat for {now - beat:.0f} s"
+                print(f"relight-server: worker {pid} was {how}: killed, and replaced", file=sys.stderr, flush=True)
+        self._forget_heartbeats()
+        return killed
+
+    def _heartbeat(self, pid: int) -> float | None:
+        """When worker ``pid`` last wrote its heartbeat; None before its first (it is still starting)."""
+        if not self.heartbeats:
+            return None
+        try:
+            return os.stat(os.path.join(self.heartbeats, str(pid))).st_mtime
+        except OSError:
+            return None
+
+    def _forget_heartbeats(self) -> None:
+        if not self.heartbeats:
+            return
+        alive = {str(p) for p in self._pids}
+        for name in os.listdir(self.heartbeats):
+            if name not in alive:
+                try:
+                    os.unlink(os.path.join(self.heartbeats, name))
+                except OSError:
+                    pass
 
     # state, for /healthz and /metrics
 
@@ -103,7 +195,29 @@ class Workers:
     # admission
 
     def admit(self) -> _Admission:
-        """A place for one request, or 503 (``overloaded``) when ``jobs + queue`` are taken."""
+        """One of the ``uploads`` places, held from the request's first byte to its answer, or 503
+        (``overloaded``) when they are taken. The job's place is taken later, by :meth:`run`."""
+        if self.held >= self.limits.uploads:
+            raise Problem(
+                "overloaded",
+                f"{self.held} requests are uploading, queued or running (limit {self.limits.uploads}); "
+                f"retry after {self.limits.retry_after_s} s",
+                headers=self._retry(),
+            )
+        self.held += 1
+        return _Admission(self)
+
+    def _retry(self) -> dict:
+        return {"Retry-After": str(self.limits.retry_after_s)}
+
+    async def run(self, fn, *args, deadline: float):
+        """``fn(*args)`` in a worker before ``deadline`` (``time.monotonic()``), once one of ``jobs + queue``
+        places is free (else 503 ``overloaded`` at once): its result, or its typed error; a :class:`Problem`
+        ``timeout`` past the deadline, ``client-closed`` when the client went away (the job is cancelled),
+        :class:`ServiceFault` when the worker died."""
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise self._timeout()
         if self.admitted >= self.limits.jobs + self.limits.queue:
             raise Problem(
                 "overloaded",
@@ -111,36 +225,32 @@ class Workers:
                 f"+ {self.limits.queue} queued); retry after {self.limits.retry_after_s} s",
                 headers=self._retry(),
             )
-        self.admitted += 1
-        return _Admission(self)
-
-    def _retry(self) -> dict:
-        return {"Retry-After": str(self.limits.retry_after_s)}
-
-    async def run(self, fn, *args, deadline: float):
-        """``fn(*args)`` in a worker before ``deadline`` (``time.monotonic()``): its result, or its typed
-        error; a :class:`Problem` ``timeout`` past the deadline, :class:`ServiceFault` when the worker died."""
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            raise self._timeout()
         job = self._pool.submit(fn, *args, timeout=remaining)
+        self.admitted += 1
         self.submitted += 1
+        answer = asyncio.wrap_future(job)
+        gone = asyncio.ensure_future(client_gone())
         try:
-            return await asyncio.wait_for(asyncio.shield(asyncio.wrap_future(job)), remaining)
-        except (asyncio.TimeoutError, TimeoutError):
+            done, _ = await asyncio.wait({answer, gone}, timeout=remaining, return_when=asyncio.FIRST_COMPLETED)
+            if answer in done:
+                return answer.result()
             job.kill()  # waiting: never started; running: its worker is stopped and replaced
-            raise self._timeout() from None
-        except asyncio.CancelledError:  # the request was abandoned (the server stops, the client left)
+            if gone in done:
+                raise Problem("client-closed", "the client closed the connection; its job was cancelled")
+            raise self._timeout()
+        except asyncio.CancelledError:  # the request was abandoned (the server stops)
             job.kill()
             raise
         except JobTimeout:
             raise self._timeout() from None
         except WorkerDied as exc:
             raise ServiceFault(
-                f"{exc}; the file may be beyond what a worker's memory allows, or the worker was killed. "
-                "It has been replaced: retry"
+                f"{exc}; the file may be beyond what a worker's memory allows, or the worker was killed "
+                "or found hung. It has been replaced: retry"
             ) from None
         finally:
+            gone.cancel()
+            self.admitted -= 1
             self.submitted -= 1
             self._poll()
 
@@ -160,7 +270,7 @@ class _Admission:
     def release(self) -> None:
         if not self.done:
             self.done = True
-            self.workers.admitted -= 1
+            self.workers.held -= 1
 
     def __enter__(self):
         return self

@@ -112,10 +112,16 @@ class Server:
         self.log.close()
 
     def private_files(self, wait: float = 5.0) -> list[str]:
-        """Everything the server left in its private temp folders (after a response, the cleanup may lag)."""
+        """Everything the server left in its private temp folders (after a response, the cleanup may lag),
+        but for the workers' heartbeats (a folder of the server's own, removed when it stops)."""
         deadline = time.monotonic() + wait
         while True:
-            left = [str(p) for d in self.tmp.glob("relight-server-*") for p in d.rglob("*")]
+            left = [
+                str(p)
+                for d in self.tmp.glob("relight-server-*")
+                for p in d.rglob("*")
+                if p.relative_to(d).parts[0] != "heartbeats"
+            ]
             if not left or time.monotonic() > deadline:
                 return left
             time.sleep(0.05)
@@ -147,3 +153,20 @@ def server(tmp_path_factory):
     yield s
     s.stop()
     assert not list(s.tmp.glob("relight-server-*")), "the private temp folder outlived the server"
+
+
+#: The hostile-client tests' limits (test_hostile.py): one worker, one queued job, timeouts of about a
+#: second, 100 connections, 4 KiB of headers, 8 MP and 2 GiB per worker, health checks twice a second.
+HOSTILE = (
+    *("--jobs", "1", "--queue", "1", "--uploads", "16", "--timeout-s", "60"),
+    *("--header-timeout-s", "1", "--body-timeout-s", "1.5", "--min-upload-rate-kib", "16"),
+    *("--max-connections", "100", "--max-header-kb", "4", "--health-interval-s", "0.5"),
+    *("--max-body-mb", "8", "--max-pixels", "8000000", "--worker-memory-mb", "2048"),
+)
+
+
+@pytest.fixture(scope="module")
+def hostile_server(tmp_path_factory):
+    s = Server(tmp_path_factory.mktemp("hostile") / "tmp", *HOSTILE)
+    yield s
+    s.stop()

@@ -270,27 +270,55 @@ def test_body_over_the_limit_is_413_before_it_is_read(server):
     assert server.get("/healthz")[0] == 200
 
 
-def test_queue_full_is_503_with_retry_after(server, rgbaz):
-    # jobs=1, queue=0: a slow upload holds the only place; the next request is refused at once.
+def metric(server, name: str) -> float:
+    """The value of an unlabelled metric of ``/metrics``."""
+    for line in server.get("/metrics")[2].decode().splitlines():
+        if line.startswith(name + " "):
+            return float(line.split()[1])
+    raise AssertionError(f"{name} is not in /metrics")
+
+
+def gradient_exr(path: Path, w: int = 1200, h: int = 900) -> Path:
+    """A smooth frame: small once compressed, and seconds of work for the per-pixel Smits relight."""
+    y, x = np.mgrid[0:h, 0:w].astype(np.float32)
+    px = np.stack([x / w, y / h, (x + y) / (w + h)], axis=-1)
+    return write_exr(path, px, "RGB", ["half"] * 3)
+
+
+def test_a_slow_upload_holds_no_job_place_and_a_full_queue_is_503(server, rgbaz, tmp_path):
+    # jobs=1, queue=0. A job's place is taken only once the body has arrived: a slow upload leaves it free.
     slow = socket.create_connection(("127.0.0.1", server.port))
     slow.sendall(
         b"POST /v1/relight?from=D65&to=A HTTP/1.1\r\nHost: x\r\nContent-Type: application/octet-stream\r\n"
         b"Content-Length: 100000\r\n\r\n\x76\x2f\x31\x01"
     )
+    big = gradient_exr(tmp_path / "gradient.exr").read_bytes()
+    import threading
+
+    running = {}
+    job = threading.Thread(
+        target=lambda: running.update(r=server.post("/v1/relight?from=D65&to=A&method=spectral:smits1999", big))
+    )
     try:
         deadline = time.monotonic() + 10
-        while json.loads(server.get("/healthz")[2])["queued"] + json.loads(server.get("/healthz")[2])["running"] < 1:
+        while metric(server, "relight_requests_held") < 1:  # the slow upload holds a request's place
             assert time.monotonic() < deadline
             time.sleep(0.05)
+        assert server.post("/v1/relight?from=D65&to=A", rgbaz.read_bytes())[0] == 200
+        # a running job holds the only job's place: the next request, its body in, is refused at once
+        job.start()
+        while server.health()["running"] < 1:
+            assert time.monotonic() < deadline + 20 and job.is_alive()
+            time.sleep(0.05)
         code, headers, body = server.post("/v1/relight?from=D65&to=A", rgbaz.read_bytes())
-        assert_problem((code, headers, body), 503)
+        assert_problem((code, headers, body), 503, kind="overloaded")
         assert int({k.lower(): v for k, v in headers.items()}["retry-after"]) >= 1
     finally:
         slow.close()
-    deadline = time.monotonic() + 10
-    while server.post("/v1/relight?from=D65&to=A", rgbaz.read_bytes())[0] != 200:
-        assert time.monotonic() < deadline
-        time.sleep(0.1)
+        if job.is_alive() or running:
+            job.join(120)
+    assert running["r"][0] == 200
+    assert server.post("/v1/relight?from=D65&to=A", rgbaz.read_bytes())[0] == 200
     assert 'relight_rejections_total{reason="overloaded"}' in server.get("/metrics")[2].decode()
 
 
@@ -372,10 +400,22 @@ def test_unknown_route_is_a_problem(server):
 
 def test_api_key(start_server):
     s = start_server("--jobs", "1", env={"RELIGHT_SERVER_API_KEY": "s3cret"})
+    key = {"Authorization": "Bearer s3cret"}
     assert_problem(s.get("/v1/methods"), 401, kind="unauthorized")
     assert_problem(s.get("/v1/methods", {"Authorization": "Bearer wrong"}), 401)
-    assert s.get("/v1/methods", {"Authorization": "Bearer s3cret"})[0] == 200
+    assert s.get("/v1/methods", key)[0] == 200
     assert s.get("/healthz")[0] == 200
+    # the key before validation: a bad request without it is 401, not 400; the docs and unknown paths too
+    assert_problem(s.post("/v1/relight?from=D65"), 401, kind="unauthorized")
+    for path in ("/docs", "/openapi.json", "/metrics", "/nowhere"):
+        assert_problem(s.get(path), 401, kind="unauthorized")
+    assert s.get("/docs", key)[0] == 200 and s.get("/openapi.json", key)[0] == 200
+    assert_problem(s.get("/nowhere", key), 404, kind="not-found")
+    assert_problem(s.post("/v1/relight?from=D65", b"", key), 400, kind="bad-parameter")
+    # the workers decode untrusted files: they are spawned without the key in their environment
+    (worker,) = s.workers()
+    assert "RELIGHT_SERVER_API_KEY" not in worker.environ()
+    assert all("s3cret" not in value for value in worker.environ().values())
 
 
 @pytest.mark.parametrize(

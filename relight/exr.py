@@ -1,0 +1,202 @@
+"""EXR files OpenImageIO cannot relight exactly, through the OpenEXR bindings (``import OpenEXR``).
+
+Two kinds:
+
+- **Exact integers.** OpenImageIO converts every channel through float32 when a part mixes 32-bit
+  integer channels (renderer object IDs, Cryptomatte-style hashes) with half or float ones, so an ID
+  above 2**24 would change. The bindings read and write each channel in its own type: uint32 IDs, half
+  and float channels come back bit for bit.
+- **Deep data.** Each pixel holds its own number of samples. The colour channels of every sample are
+  relit by the plan's matrix; the sample counts and every other channel (A, Z, ZBack, IDs, ...) are
+  written back as they were read.
+
+Every part of the file is relit (scanline or tiled, flat or deep); the header of each part is kept, with
+the colour-space and ``relight:*`` attributes changed by exactly the rule of
+:func:`relight.io.write_image` (the same function decides). The bindings hold no MIP levels, so a
+MIP-mapped file is left to :mod:`relight.io` (:func:`handles` says no).
+
+The output is written through a Python file object inside :func:`relight.io._commit` (temporary file,
+fsync, rename): a full disk is the ``OSError`` of that write (``No space left on device``), at once.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, UnsupportedInput, WriteError, safe_text
+from .metadata import INT32_TYPES, channel_formats
+
+__all__ = ["handles", "reason", "relight_file"]
+
+ROWS = 64  # rows relit at a time in a flat part: one band of float32 colour, not the whole part
+
+# OpenImageIO's names for standard EXR attributes, where they differ (OIIO's exrinput.cpp table).
+_EXR_NAMES = {
+    "Copyright": "owner",
+    "ImageDescription": "comments",
+    "DateTime": "capDate",
+    "XResolution": "xDensity",
+    "ExposureTime": "expTime",
+    "FNumber": "aperture",
+    "FocusDistance": "focus",
+    "FramesPerSecond": "framesPerSecond",
+    "PixelAspectRatio": "pixelAspectRatio",
+    "GPS:Longitude": "longitude",
+    "GPS:Latitude": "latitude",
+    "GPS:Altitude": "altitude",
+    "Exif:ISOSpeedRatings": "isoSpeed",
+    "smpte:KeyCode": "keyCode",
+    "smpte:TimeCode": "timeCode",
+    "openexr:lineOrder": "lineOrder",
+}
+
+
+def _mixes_ints(spec) -> bool:
+    formats = set(channel_formats(spec))
+    return bool(formats & set(INT32_TYPES)) and not formats <= set(INT32_TYPES)
+
+
+def reason(format_name: str, specs: list) -> str | None:
+    """Why this file needs the bindings ("deep data", "32-bit integers beside half or float channels"),
+    or None when OpenImageIO relights it exactly."""
+    if format_name != "openexr":
+        return None
+    if any(s.deep for s in specs):
+        return "deep data"
+    if any(_mixes_ints(s) for s in specs):
+        return "32-bit integer channels beside half or float channels"
+    return None
+
+
+def handles(format_name: str, specs: list) -> bool:
+    """Whether :func:`relight_file` is the exact path for this file: an EXR with deep parts or with 32-bit
+    integer channels beside half/float ones, and no MIP levels (which the bindings cannot write)."""
+    if reason(format_name, specs) is None:
+        return False
+    subimages = specs[0].getattribute("oiio:subimages") or 1
+    return len(specs) == subimages  # one spec per part: no MIP levels
+
+
+def _open(src: Path):
+    import OpenEXR
+    import OpenImageIO as oiio
+
+    threads = max(1, oiio.get_int_attribute("exr_threads") or os.cpu_count() or 1)  # the pool's share
+    try:
+        return OpenEXR.File(str(src), separate_channels=True, num_threads=threads)
+    except (RuntimeError, ValueError, OSError) as exc:  # the bindings' errors for a damaged file
+        raise InputError(f"{src}: cannot read pixels: {safe_text(exc, limit=300)}") from None
+
+
+def _values_differ(a, b) -> bool:
+    try:
+        return bool(np.any(np.asarray(a) != np.asarray(b)))
+    except (TypeError, ValueError):
+        return a != b
+
+
+def _edit_header(header: dict, spec, color_interop_id, attributes) -> None:
+    """Change the part's header as :func:`relight.io.write_image` changes an OpenImageIO spec."""
+    from .io import Part, _output_spec
+
+    before = {a.name: a.value for a in spec.extra_attribs}
+    after = {a.name: a.value for a in _output_spec(Part(spec, None), color_interop_id, attributes).extra_attribs}
+    for name in before.keys() - after.keys():
+        if not name.startswith("oiio:"):  # OpenImageIO's own, never in the file
+            header.pop(_EXR_NAMES.get(name, name), None)
+    for name, value in after.items():
+        if not name.startswith("oiio:") and (name not in before or _values_differ(before[name], value)):
+            header[_EXR_NAMES.get(name, name)] = value
+
+
+def _relight_flat(channels: dict, names: list[str], recipe, where: str) -> None:
+    arrays = [channels[n].pixels for n in names]
+    if len({a.shape for a in arrays}) != 1:
+        raise UnsupportedInput(f"{where}: colour channels {', '.join(names)} are sampled differently")
+    height = arrays[0].shape[0]
+    step = ROWS if recipe.any_shape else height  # a light map is an image of the part's size
+    with np.errstate(over="ignore", invalid="ignore"):  # float -> half overflows to Inf, as OpenImageIO's
+        for y in range(0, height, step):
+            band = np.stack([a[y : y + step] for a in arrays], axis=-1).astype(np.float32)
+            recipe.apply(band, [0, 1, 2])
+            for k, a in enumerate(arrays):
+                a[y : y + step] = band[..., k]
+
+
+def _sample_counts(objs: np.ndarray) -> np.ndarray:
+    return np.fromiter((0 if s is None else s.size for s in objs), np.int64, count=objs.size)
+
+
+def _relight_deep(channels: dict, names: list[str], recipe, where: str) -> None:
+    """Every sample's colour in one (1, N, 3) array, relit, split back into the pixels' own arrays."""
+    if not recipe.any_shape:
+        raise UnsupportedInput(f"{where}: deep samples cannot be relit by an image-map light")
+    pixels = [channels[n].pixels.reshape(-1) for n in names]  # object arrays: a sample array or None
+    counts = [_sample_counts(objs) for objs in pixels]
+    for name, other in zip(names[1:], counts[1:], strict=True):
+        if not np.array_equal(other, counts[0]):
+            raise InputError(f"{where}: channel {safe_text(name)} has other sample counts than {names[0]}")
+    filled = np.flatnonzero(counts[0])
+    if not filled.size:
+        return
+    rgb = np.empty((1, int(counts[0].sum()), 3), np.float32)
+    for k, objs in enumerate(pixels):
+        rgb[0, :, k] = np.concatenate(objs[filled].tolist())
+    recipe.apply(rgb, [0, 1, 2])
+    ends = np.cumsum(counts[0][filled])
+    cuts = list(map(slice, (ends - counts[0][filled]).tolist(), ends.tolist()))  # each pixel's samples
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k, objs in enumerate(pixels):
+            relit = rgb[0, :, k].astype(objs[filled[0]].dtype)
+            objs[filled] = np.fromiter(map(relit.__getitem__, cuts), dtype=object, count=filled.size)
+
+
+def relight_file(
+    src: str | os.PathLike,
+    dst: str | os.PathLike,
+    specs: list,
+    work: list,
+    *,
+    overwrite: bool = False,
+    tags: list | None = None,
+    attributes: dict | None = None,
+) -> None:
+    """Relight the EXR ``src`` into ``dst`` through the OpenEXR bindings, atomically.
+
+    ``specs`` are OpenImageIO's specs of the parts (:func:`relight.io.read_header`); ``work`` has one
+    entry per part: ``(recipe, groups)`` (a :class:`relight.pipeline.Recipe` and the channel-index
+    triples it relights, as in the spec) or None for a part copied as it is. ``tags`` are the parts'
+    colour tags and ``attributes`` the extra attributes, as :func:`relight.io.write_image` takes them.
+    Only for files :func:`handles` accepts. Raises what :func:`relight.io.write_image` raises for
+    ``dst``, :class:`~relight.errors.InputError` for a ``src`` the bindings cannot read.
+    """
+    from .io import _commit, _exists
+
+    src, path = Path(src), Path(dst)
+    if os.path.lexists(path) and not overwrite:
+        raise _exists(path, src)
+    exr = _open(src)
+    if len(exr.parts) != len(specs):
+        raise InputError(f"{src}: the OpenEXR library reads {len(exr.parts)} parts, OpenImageIO {len(specs)}")
+    tags = [None] * len(specs) if tags is None else tags
+    for k, (part, spec, job, tag) in enumerate(zip(exr.parts, specs, work, tags, strict=True)):
+        if job is not None:
+            recipe, groups = job
+            relight = _relight_deep if spec.deep else _relight_flat
+            for idx in groups:
+                relight(part.channels, [spec.channelnames[i] for i in idx], recipe, f"{src} (part {k})")
+        _edit_header(part.header, spec, tag, attributes)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as stream:
+            try:
+                exr.write(stream)
+            except OSError:
+                raise  # the system's reason (No space left on device, ...): _commit names the output
+            except (RuntimeError, ValueError, TypeError) as exc:
+                raise WriteError(f"{path}: the OpenEXR library cannot write it: {safe_text(exc, limit=300)}") from None
+
+    _commit(path, overwrite, write, expected=src.stat().st_size)
