@@ -256,8 +256,8 @@ def streaming_study(paths: dict, folder: Path, m, repeats: int) -> None:
         print(f"| {frame} | " + " | ".join(f"{median(v):.3f} / {min(v):.3f}" for v in times.values()) + " |")
     del os.environ["RELIGHT_NO_FSYNC"]
     print()
-    print(f"What the two fsyncs of a durable write cost (median of {repeats}, s): the output written and renamed")
-    print("without them, then fsync of the file, then of its folder, each timed on its own:")
+    print(f"What the two fsyncs of a durable write cost (median of {repeats}, s): the output written without")
+    print("them, then fsync of the file, then of its folder, each timed on its own:")
     print()
     print("| frame | fsync(file) | fsync(folder) |")
     print("|---|---:|---:|")
@@ -275,8 +275,9 @@ def streaming_study(paths: dict, folder: Path, m, repeats: int) -> None:
 
 
 def deep_study(folder: Path, width: int = 1920, height: int = 1080) -> None:
-    """`relight apply` on a deep scanline EXR (0-3 samples a pixel, RGBA half + Z float, ZIPS), written
-    with the OpenEXR bindings: wall time and peak RSS of the child, against the samples it holds."""
+    """`relight apply` on a deep scanline EXR (0-3 samples a pixel, RGBA half + Z float, ZIPS) written with
+    the OpenEXR bindings, alone (OpenImageIO's DeepData path) and as the first part of a file whose second
+    part is flat RGB half with uint32 IDs (the bindings' path): wall time and peak RSS of the child."""
     import numpy as np
     import OpenEXR
 
@@ -289,15 +290,29 @@ def deep_study(folder: Path, width: int = 1920, height: int = 1080) -> None:
         values = rng.random(int(ends[-1])).astype(dtype)
         pixels = np.fromiter((values[c] if c.stop > c.start else None for c in cuts), dtype=object, count=counts.size)
         channels[name] = pixels.reshape(height, width)
-    src = folder / "deep.exr"
-    header = {"compression": OpenEXR.ZIPS_COMPRESSION, "type": OpenEXR.deepscanline}
-    OpenEXR.File(header, channels).write(str(src))
-    wall, peak, _ = run_child(cli_argv(src, folder / "deep_out.exr"))
+    flat = {c: rng.random((height, width)).astype(np.float16) for c in "RGB"}
+    flat["id"] = rng.integers(2**24, 2**32, size=(height, width), dtype=np.uint64).astype(np.uint32)
+    deep_header = {"compression": OpenEXR.ZIPS_COMPRESSION, "type": OpenEXR.deepscanline}
+    flat_header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    files = {
+        "deep only (OpenImageIO DeepData)": [OpenEXR.Part(deep_header, dict(channels), "deep")],
+        "deep + flat part with IDs (OpenEXR bindings)": [
+            OpenEXR.Part(deep_header, dict(channels), "deep"),
+            OpenEXR.Part(flat_header, dict(flat), "flat"),
+        ],
+    }
     print()
-    print(
-        f"Deep: {width}x{height}, {int(ends[-1])} samples ({src.stat().st_size / 2**20:.1f} MiB): relight apply "
-        f"{wall:.2f} s, peak RSS {peak / 2**20:.0f} MiB ({peak / ends[-1]:.0f} bytes a sample)"
-    )
+    print(f"Deep: {width}x{height}, {int(ends[-1])} samples; relight apply, one run each:")
+    print()
+    print("| file | size MiB | wall s | peak RSS MiB | peak RSS / samples (bytes) |")
+    print("|---|---:|---:|---:|---:|")
+    for name, parts in files.items():
+        src = folder / "deep.exr"
+        OpenEXR.File(parts).write(str(src))
+        wall, peak, _ = run_child(cli_argv(src, folder / "deep_out.exr"))
+        print(
+            f"| {name} | {src.stat().st_size / 2**20:.1f} | {wall:.2f} | {peak / 2**20:.0f} | {peak / ends[-1]:.0f} |"
+        )
 
 
 def tiny_frame(folder: Path) -> Path:

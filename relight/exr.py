@@ -1,22 +1,26 @@
-"""EXR files OpenImageIO cannot relight exactly, through the OpenEXR bindings (``import OpenEXR``).
-
-Two kinds:
+"""EXR files OpenImageIO's float path cannot relight exactly: exact 32-bit integers and deep data.
 
 - **Exact integers.** OpenImageIO converts every channel through float32 when a part mixes 32-bit
   integer channels (renderer object IDs, Cryptomatte-style hashes) with half or float ones, so an ID
-  above 2**24 would change. The bindings read and write each channel in its own type: uint32 IDs, half
-  and float channels come back bit for bit.
+  above 2**24 would change. The OpenEXR bindings (``import OpenEXR``) read and write each channel in its
+  own type: uint32 IDs, half and float channels come back bit for bit.
 - **Deep data.** Each pixel holds its own number of samples. The colour channels of every sample are
   relit by the plan's matrix; the sample counts and every other channel (A, Z, ZBack, IDs, ...) are
-  written back as they were read.
+  written back as they were read. A file whose parts are all deep goes through OpenImageIO's
+  ``DeepData``, which holds each channel in its own type (12 bytes a sample for RGBA half + Z float);
+  the bindings hold every pixel's samples as numpy arrays of their own and are used only for files that
+  mix deep and flat parts. On a 1920x1080 file of 3.1 million samples the whole ``relight apply`` peaks
+  at 278 MiB through DeepData, and at 2486 MiB when a flat part beside it sends the file through the
+  bindings (``benchmarks/bench_files.py --deep``).
 
 Every part of the file is relit (scanline or tiled, flat or deep); the header of each part is kept, with
 the colour-space and ``relight:*`` attributes changed by exactly the rule of
 :func:`relight.io.write_image` (the same function decides). The bindings hold no MIP levels, so a
 MIP-mapped file is left to :mod:`relight.io` (:func:`handles` says no).
 
-The output is written through a Python file object inside :func:`relight.io._commit` (temporary file,
-fsync, rename): a full disk is the ``OSError`` of that write (``No space left on device``), at once.
+The output is written inside :func:`relight.io._commit` (temporary file, fsync, rename): the bindings
+write through a Python file object, so a full disk is the ``OSError`` of that write (``No space left on
+device``), at once; OpenImageIO's deep writer fails at once too, and ``_commit`` names the reason.
 """
 
 from __future__ import annotations
@@ -60,8 +64,8 @@ def _mixes_ints(spec) -> bool:
 
 
 def reason(format_name: str, specs: list) -> str | None:
-    """Why this file needs the bindings ("deep data", "32-bit integers beside half or float channels"),
-    or None when OpenImageIO relights it exactly."""
+    """Why this file takes this module's exact path ("deep data", "32-bit integer channels beside half or
+    float channels"), or None when OpenImageIO's float path relights it exactly."""
     if format_name != "openexr":
         return None
     if any(s.deep for s in specs):
@@ -73,14 +77,15 @@ def reason(format_name: str, specs: list) -> str | None:
 
 def handles(format_name: str, specs: list) -> bool:
     """Whether :func:`relight_file` is the exact path for this file: an EXR with deep parts or with 32-bit
-    integer channels beside half/float ones, and no MIP levels (which the bindings cannot write)."""
+    integer channels beside half/float ones, and no MIP levels (which the bindings cannot write; a deep
+    MIP-mapped file is refused by :mod:`relight.io`, a flat one kept exact there up to 2**24)."""
     if reason(format_name, specs) is None:
         return False
     subimages = specs[0].getattribute("oiio:subimages") or 1
     return len(specs) == subimages  # one spec per part: no MIP levels
 
 
-def _open(src: Path):
+def _read_bindings(src: Path):
     import OpenEXR
     import OpenImageIO as oiio
 
@@ -154,6 +159,74 @@ def _relight_deep(channels: dict, names: list[str], recipe, where: str) -> None:
             objs[filled] = np.fromiter(map(relit.__getitem__, cuts), dtype=object, count=filled.size)
 
 
+def _deep_counts(deep) -> list[int]:
+    return [deep.samples(p) for p in range(deep.pixels)]
+
+
+def _relight_deep_data(deep, idx: list[int], recipe, where: str) -> None:
+    """The samples of channels ``idx`` of an OpenImageIO ``DeepData``, relit in one (1, N, 3) array.
+
+    OpenImageIO's Python ``DeepData`` reads and writes one sample at a time; the values go through
+    Python floats (exact for half and float) and back into each channel's own type."""
+    if not recipe.any_shape:
+        raise UnsupportedInput(f"{where}: deep samples cannot be relit by an image-map light")
+    counts = _deep_counts(deep)
+    total = sum(counts)
+    if not total:
+        return
+    rgb = np.empty((1, total, 3), np.float32)
+    for k, c in enumerate(idx):
+        get = deep.deep_value
+        samples = (get(p, c, s) for p, n in enumerate(counts) for s in range(n))
+        rgb[0, :, k] = np.fromiter(samples, np.float32, count=total)
+    recipe.apply(rgb, [0, 1, 2])
+    for k, c in enumerate(idx):
+        relit = rgb[0, :, k]
+        put, values = deep.set_deep_value, (v for at in range(0, total, 65536) for v in relit[at : at + 65536].tolist())
+        for p, n in enumerate(counts):
+            for s in range(n):
+                put(p, c, s, next(values))
+
+
+def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite, tags, attributes) -> None:
+    """A file of deep parts only, through OpenImageIO's deep API (compact, each channel in its type)."""
+    from .io import Part, _commit, _oiio_error, _open, _output_spec, _writer
+
+    inp = _open(src)
+    try:
+        datas = []
+        for k, job in enumerate(work):
+            deep = inp.read_native_deep_image(k, 0)
+            if deep is None:
+                raise InputError(f"{src}: cannot read the deep samples of part {k}: {_oiio_error(inp)}")
+            if job is not None:
+                recipe, groups = job
+                for idx in groups:
+                    _relight_deep_data(deep, list(idx), recipe, f"{src} (part {k})")
+            datas.append(deep)
+    finally:
+        inp.close()
+    out_specs = [_output_spec(Part(s, None), tag, attributes) for s, tag in zip(specs, tags, strict=True)]
+
+    def write(tmp: Path) -> None:
+        out = _writer(path)
+        try:
+            many = len(out_specs) > 1
+            if not (out.open(str(tmp), tuple(out_specs)) if many else out.open(str(tmp), out_specs[0], "Create")):
+                raise WriteError(f"{path}: cannot create: {_oiio_error(out)}")
+            for k, (spec, deep) in enumerate(zip(out_specs, datas, strict=True)):
+                if k and not out.open(str(tmp), spec, "AppendSubimage"):
+                    raise WriteError(f"{path}: cannot open part {k} for writing: {_oiio_error(out)}")
+                if not out.write_deep_image(deep):
+                    raise WriteError(f"{path}: cannot write part {k}: {_oiio_error(out)}")
+            if not out.close():
+                raise WriteError(f"{path}: cannot finish the file: {_oiio_error(out)}")
+        finally:
+            out.close()
+
+    _commit(path, overwrite, write, expected=src.stat().st_size)
+
+
 def relight_file(
     src: str | os.PathLike,
     dst: str | os.PathLike,
@@ -164,7 +237,8 @@ def relight_file(
     tags: list | None = None,
     attributes: dict | None = None,
 ) -> None:
-    """Relight the EXR ``src`` into ``dst`` through the OpenEXR bindings, atomically.
+    """Relight the EXR ``src`` into ``dst``, atomically: through OpenImageIO's deep API when every part
+    is deep, else through the OpenEXR bindings.
 
     ``specs`` are OpenImageIO's specs of the parts (:func:`relight.io.read_header`); ``work`` has one
     entry per part: ``(recipe, groups)`` (a :class:`relight.pipeline.Recipe` and the channel-index
@@ -178,10 +252,12 @@ def relight_file(
     src, path = Path(src), Path(dst)
     if os.path.lexists(path) and not overwrite:
         raise _exists(path, src)
-    exr = _open(src)
+    tags = [None] * len(specs) if tags is None else tags
+    if all(spec.deep for spec in specs):
+        return _relight_all_deep(src, path, specs, work, overwrite, tags, attributes)
+    exr = _read_bindings(src)
     if len(exr.parts) != len(specs):
         raise InputError(f"{src}: the OpenEXR library reads {len(exr.parts)} parts, OpenImageIO {len(specs)}")
-    tags = [None] * len(specs) if tags is None else tags
     for k, (part, spec, job, tag) in enumerate(zip(exr.parts, specs, work, tags, strict=True)):
         if job is not None:
             recipe, groups = job

@@ -114,3 +114,50 @@ def test_a_deep_file_and_an_image_map_light_is_one_line(tmp_path, rng, capsys):
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert code == 1 and len(err) == 1 and "image-map light" in err[0] and str(src) in err[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["deep.exr", "light.exr"]
+
+
+def test_a_file_mixing_a_deep_part_and_a_flat_part_with_exact_ids(tmp_path, rng, capsys):
+    """Written with the OpenEXR bindings (OpenImageIO writes no such file): the deep part relit per sample,
+    the flat part's IDs above 2**24 bit for bit."""
+    import OpenEXR
+
+    src, dst = tmp_path / "mixed.exr", tmp_path / "relit.exr"
+    h, w = 9, 13
+    counts = rng.integers(0, 4, size=(h, w))
+
+    def per_pixel(dtype, scale=1.0):
+        pixels = np.empty((h, w), dtype=object)
+        for y, x in np.ndindex(h, w):
+            pixels[y, x] = (rng.random(counts[y, x]) * scale).astype(dtype) if counts[y, x] else None
+        return pixels
+
+    deep = {"R": per_pixel(np.float16, 4), "G": per_pixel(np.float16, 4), "B": per_pixel(np.float16, 4),
+            "A": per_pixel(np.float16), "Z": per_pixel(np.float32, 100)}  # fmt: skip
+    flat = {c: (rng.random((h, w)) * 4).astype(np.float16) for c in "RGB"}
+    flat["id"] = rng.integers(2**24 + 1, 2**32, size=(h, w), dtype=np.uint64).astype(np.uint32)
+    parts = [
+        OpenEXR.Part({"type": OpenEXR.deepscanline, "compression": OpenEXR.ZIPS_COMPRESSION}, dict(deep), "deep"),
+        OpenEXR.Part({"type": OpenEXR.scanlineimage, "compression": OpenEXR.ZIP_COMPRESSION}, dict(flat), "flat"),
+    ]
+    OpenEXR.File(parts).write(str(src))
+
+    code = cli.main(["apply", str(src), "-o", str(dst), "--from", FROM, "--to", TO])
+    assert code == 0, capsys.readouterr().err
+
+    got = OpenEXR.File(str(dst), separate_channels=True).parts
+    matrix = relight.plan_relight(FROM, TO, input_space="lin_rec709").matrix
+    relit_deep = {k: c.pixels for k, c in got[0].channels.items()}
+    for y, x in np.ndindex(h, w):
+        if not counts[y, x]:
+            assert all(relit_deep[c][y, x] is None or relit_deep[c][y, x].size == 0 for c in "RGBAZ")
+            continue
+        before = np.stack([deep[c][y, x].astype(np.float64) for c in "RGB"], axis=-1)
+        expected = (before @ matrix.T).astype(np.float16)
+        for k, c in enumerate("RGB"):
+            np.testing.assert_allclose(relit_deep[c][y, x], expected[:, k], rtol=2**-10, atol=2**-24)
+        for c in "AZ":
+            assert relit_deep[c][y, x].tobytes() == deep[c][y, x].tobytes()
+    relit_flat = {k: c.pixels for k, c in got[1].channels.items()}
+    assert relit_flat["id"].dtype == np.uint32 and relit_flat["id"].tobytes() == flat["id"].tobytes()
+    expected = np.stack([flat[c].astype(np.float32) for c in "RGB"], axis=-1) @ matrix.T.astype(np.float32)
+    np.testing.assert_allclose(relit_flat["R"], expected[..., 0].astype(np.float16), rtol=2**-10, atol=1e-6)

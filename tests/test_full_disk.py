@@ -132,6 +132,34 @@ def test_the_openexr_bindings_meet_the_full_disk_and_say_so(disk, tmp_path, rng)
     assert list(disk.iterdir()) == []
 
 
+def test_the_deep_writer_meets_the_full_disk_and_says_so(disk, tmp_path):
+    """A deep file of flat colour (a few KiB in ZIPS) relit into noise: OpenImageIO's deep writer meets the
+    full disk."""
+    src, dst = tmp_path / "deep.exr", disk / "out.exr"
+    h, w, n = 400, 400, 3
+    one = {c: np.full(n, 0.5, np.float16) for c in "RGBA"} | {"Z": np.arange(n, dtype=np.float32)}
+    channels = {c: np.empty((h, w), dtype=object) for c in one}
+    for c, samples in one.items():
+        channels[c].reshape(-1)[:] = [samples] * (h * w)
+    header = {"compression": OpenEXR.ZIPS_COMPRESSION, "type": OpenEXR.deepscanline}
+    OpenEXR.File(header, channels).write(str(src))
+    assert src.stat().st_size < 2**20 and exr.handles(*rio.read_header(src))
+
+    class Noise:  # a relight that makes the colour incompressible
+        any_shape = True
+
+        def apply(self, pixels, channels):
+            noise(pixels)
+
+    specs = rio.read_header(src)[1]
+    started = time.monotonic()
+    with pytest.raises(rio.WriteError) as info:
+        exr.relight_file(src, dst, specs, [(Noise(), [[0, 1, 2]])])
+    assert time.monotonic() - started < BOUND_S
+    assert str(info.value) == f"{dst}: {FULL}"
+    assert list(disk.iterdir()) == []
+
+
 HANGING_WRITE = """
 import sys, time
 from pathlib import Path

@@ -11,13 +11,7 @@ from relight.illuminants import resolve
 from relight.methods import spectral
 
 CMFS = "CIE 1931 2 Degree Standard Observer"
-SPECTRAL = (
-    "spectral:smits1999",
-    "spectral:mallett2019",
-    "spectral-fit",
-    "spectral-fit:de2000",
-    "spectral-fit:rootpoly",
-)
+SPECTRAL = ("spectral:smits1999", "spectral:mallett2019", "spectral-fit", "spectral-fit:de2000")
 
 
 @pytest.fixture(scope="module")

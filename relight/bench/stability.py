@@ -281,9 +281,7 @@ def run(quick: bool = False, log=print) -> dict:
 
     ws = working_space(data.SPACE)
     refl = data.evaluation_reflectances(quick)
-    from .accuracy import SLOW
-
-    methods = [m.name for m in relight.methods() if not (quick and m.name in SLOW)]  # quick: no slow fits
+    methods = [m.name for m in relight.methods()]
     rows = (
         monochromatic(methods, refl, ws)
         + singular_divisors(refl, ws, 40 if quick else 120)

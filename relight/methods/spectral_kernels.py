@@ -1,7 +1,6 @@
-"""The compiled per-pixel loops of the spectral methods: Smits 1999 (:mod:`relight.methods.spectral`) and
-the root-polynomial fit (:mod:`relight.methods.rootpoly`).
+"""The compiled per-pixel loop of the Smits 1999 relight (see :mod:`relight.methods.spectral`).
 
-Smits: one pass over interleaved (N, 3) rows: the pixel's reflectance estimate in linear Rec.709, Smits' three
+One pass over interleaved (N, 3) rows: the pixel's reflectance estimate in linear Rec.709, Smits' three
 non-zero basis weights (smallest channel -> white, middle - smallest -> the secondary opposite the
 smallest channel, largest - middle -> the primary of the largest), and the relit colour
 ``gain * c + D @ w``. It equals :func:`relight.methods.spectral.smits_weights` followed by the matrix product,
@@ -11,7 +10,6 @@ without the (N, 7) weights in memory. ``fastmath`` keeps IEEE NaN/Inf (as :mod:`
 from __future__ import annotations
 
 import numba
-import numpy as np
 
 from ..kernels import FAST
 
@@ -39,17 +37,3 @@ def smits_relight(src, p, gain, d, out):  # pragma: no cover - compiled
         for ch in range(3):
             v = src[i, ch] * gain[ch] + lo * d[ch, 0] + ws * d[ch, 1 + imin] + wp * d[ch, 4 + imax]
             out[i, ch] = v
-
-
-@numba.njit(parallel=True, fastmath=FAST, cache=True)
-def rootpoly_relight(src, m, out):  # pragma: no cover - compiled
-    """out[i] = m @ (r, g, b, ±√|rg|, ±√|gb|, ±√|rb|) of src[i]; m is (3, 6). Equals
-    :func:`relight.methods.rootpoly.terms` followed by the product."""
-    for i in numba.prange(src.shape[0]):
-        r, g, b = src[i, 0], src[i, 1], src[i, 2]
-        rg, gb, rb = r * g, g * b, r * b
-        t3 = np.sign(rg) * np.sqrt(np.abs(rg))
-        t4 = np.sign(gb) * np.sqrt(np.abs(gb))
-        t5 = np.sign(rb) * np.sqrt(np.abs(rb))
-        for ch in range(3):
-            out[i, ch] = m[ch, 0] * r + m[ch, 1] * g + m[ch, 2] * b + m[ch, 3] * t3 + m[ch, 4] * t4 + m[ch, 5] * t5
