@@ -19,8 +19,6 @@ def sample(tmp_path_factory):
     from pathlib import Path
 
     src = Path(__file__).resolve().parents[2] / "shared" / "data" / "openexr-images" / SAMPLE
-    if not src.exists():
-        src = Path("/work/shared/data/openexr-images") / SAMPLE
     return src
 
 

@@ -14,9 +14,9 @@ from relight import io as rio
 
 def _samples() -> Path:
     """The OpenEXR sample images of shared/data, which lies beside the checkout (as CI lays it out)."""
-    for root in (Path(__file__).resolve().parents[2] / "shared", Path("/work/shared")):
-        if (root / "data" / "openexr-images").is_dir():
-            return root / "data" / "openexr-images"
+    root = Path(__file__).resolve().parents[2] / "shared"
+    if (root / "data" / "openexr-images").is_dir():
+        return root / "data" / "openexr-images"
     raise RuntimeError("shared/data/openexr-images is missing: it must lie beside the checkout")
 
 

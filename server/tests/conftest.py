@@ -35,8 +35,8 @@ def serve_command() -> list[str]:
     return RELIGHT_SERVE if res.returncode == 0 and "--max-body-mb" in res.stdout else RELIGHT_SERVER
 
 
-#: The shared sample data lies beside the checkout (as CI lays it out); /work/shared on the dev machines.
-SHARED_DATA = [Path(__file__).resolve().parents[3] / "shared" / "data", Path("/work/shared/data")]
+#: The shared sample data lies beside the checkout (as CI lays it out).
+SHARED_DATA = [Path(__file__).resolve().parents[3] / "shared" / "data"]
 
 
 @pytest.fixture(scope="session")
