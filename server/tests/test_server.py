@@ -343,12 +343,17 @@ def test_pool_recovers_after_an_idle_worker_is_killed(server, rgbaz):
     assert server.private_files() == []
 
 
-def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(start_server, tmp_path):
-    # a 2 MP frame through the per-pixel Smits relight takes seconds on 2 cores (the first call also
-    # compiles its kernel); the limit is a fraction of that
+def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(start_server, tmp_path, rgbaz):
+    # The first per-pixel Smits relight in a worker compiles its kernel: seconds on 2 cores, with a 2 MP
+    # frame to read and write besides. The limit is a fraction of that, but must run out while the job
+    # runs, not before a worker takes it: the worker is warmed (started, relight imported) by a small
+    # request first, which alone must fit well within the limit.
     rng = np.random.default_rng(9)
     big = write_exr(tmp_path / "big.exr", rng.uniform(0, 1, (1080, 1920, 3)).astype(np.float32), "RGB", ["half"] * 3)
-    s = start_server("--jobs", "1", "--timeout-s", "0.5")
+    s = start_server("--jobs", "1", "--timeout-s", "1")
+    warm = time.monotonic() + 30
+    while s.post("/v1/relight?from=D65&to=A&method=classical", rgbaz.read_bytes())[0] != 200:
+        assert time.monotonic() < warm  # a worker still starting makes the first small requests time out
     (worker,) = s.workers()
     started = time.monotonic()
     response = s.post("/v1/relight?from=D65&to=A&method=spectral:smits1999", big.read_bytes())
