@@ -9,13 +9,14 @@ for each method: the planning time (the first call, which fits spectral-fit, and
 and the time to apply the plan (best of 3), as Mpixel/s and as a ratio to classical's apply time
 measured in the same run (classical is one 3x3 matrix: the bound for any global method).
 
-Accuracy: measured reflectances that spectral-fit was *not* fitted on (the CIE 1995 test colour samples
-TCS01-14 and the NIST CQS 9.0 samples VS1-15, 29 spectra from ``colour.quality.datasets``), lit by D65
-and relit to A, FL2, FL11 and HPS. Ground truth is the spectral colour of each reflectance under the new
-light with the project's normalisation (``relight.methods.spectral.colours_under``: D65 white = (1, 1, 1), a white
-reflector under a light = that light's RGB). Errors: RMS over the RGB values, and mean / max CIEDE2000
-with Lab relative to the new light's white. "spectral-fit (free)" is the same fit without the white
-constraint, for comparison.
+Accuracy, on evaluation data only (the protocol, docs/methods.md): the bench's evaluation reflectances
+(``relight.bench.data.evaluation_sets``: TCS, VS and PMC spectra that no method was fitted on), lit by D65
+and relit to one evaluation light of each family (:data:`TARGETS`). Ground truth is the spectral colour
+of each reflectance under the new light with the project's normalisation
+(``relight.methods.spectral.colours_under``: D65 white = (1, 1, 1), a white reflector under a light = that
+light's RGB). Errors: RMS over the RGB values, and mean / max CIEDE2000 with Lab relative to the new
+light's white. "spectral-fit (free)" is the same fit without the white constraint, for comparison. The
+whole benchmark over every evaluation light and pair is ``relight bench`` (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -38,13 +39,17 @@ CMFS = "CIE 1931 2 Degree Standard Observer"
 METHODS = (
     "classical",
     "bilinear",
+    "bilinear:learned",
     "cat:bradford",
+    "cat:learned",
     "spectral:smits1999",
     "spectral:mallett2019",
     "spectral-fit",
     "spectral-fit:de2000",
+    "spectral-fit:rootpoly",
 )
-TARGETS = ("A", "FL2", "FL11", "HPS")
+#: One evaluation light per family (relight.bench.data.FAMILIES).
+TARGETS = ("ISO 7589 Studio Tungsten", "FL3.8", "HPS", "LED-B3", "3-LED-1 (457/540/605)", "ID65")
 
 
 def speed(height: int, width: int) -> list[dict]:
@@ -73,13 +78,6 @@ def speed(height: int, width: int) -> list[dict]:
     return rows
 
 
-def held_out(grid: np.ndarray) -> np.ndarray:
-    from colour.quality.datasets import SDS_TCS, SDS_VS
-
-    sds = [*SDS_TCS["CIE 1995"].values(), *SDS_VS["NIST CQS 9.0"].values()]
-    return np.stack([spectral.on_grid(sd.wavelengths, sd.values, grid)[0] for sd in sds])
-
-
 def smits_checks(ws, grid) -> None:
     """Why spectral:smits1999 relights the residual c - F_S(ρ̂) classically (docs/methods.md)."""
     refl = np.random.default_rng(1999).random((200, 3))
@@ -97,19 +95,23 @@ def smits_checks(ws, grid) -> None:
 def accuracy() -> list[dict]:
     import colour
 
+    from relight.bench import data
+    from relight.methods import training
+
     ws = relight.working_space(SPACE)
     grid, _ = spectral.observer(CMFS)
-    refl = held_out(grid)
+    refl = data.evaluation_reflectances()
     train = spectral.training_reflectances(CMFS)
-    nearest = np.abs(refl[:, None, :] - train[None, :, :]).max(-1).min(1)
+    nearest = data.nearest_distance(refl, training.training_reflectances(CMFS))
     source = resolve("D65", ws)
     c_s = spectral.colours_under(refl, spectral.light_on_grid(source, CMFS), ws, CMFS)
+    sets = ", ".join(f"{k} {len(v)}" for k, v in data.evaluation_sets().items())
     print(
-        f"\naccuracy: {len(refl)} held-out reflectances (CIE 1995 TCS01-14, NIST CQS 9.0 VS1-15), D65 -> target; "
-        f"training set {len(train)} reflectances; nearest held-out/training spectra differ by >= {nearest.min():.3f}"
+        f"\naccuracy: {len(refl)} evaluation reflectances ({sets}), D65 -> target; nearest evaluation/training "
+        f"spectra (measured and synthetic) differ by >= {nearest.min():.3f}"
     )
     smits_checks(ws, grid)
-    print(f"{'target':6} {'method':22} {'RMS RGB':>8} {'mean ΔE00':>9} {'max ΔE00':>9}")
+    print(f"{'target':24} {'method':22} {'RMS RGB':>8} {'mean ΔE00':>9} {'max ΔE00':>9}")
     rows = []
     for name in TARGETS:
         target = resolve(name, ws)
@@ -126,7 +128,7 @@ def accuracy() -> list[dict]:
             rows.append(
                 dict(target=name, method=method, rms_rgb=rms, mean_de00=float(de.mean()), max_de00=float(de.max()))
             )
-            print(f"{name:6} {method:22} {rms:8.4f} {de.mean():9.2f} {de.max():9.2f}")
+            print(f"{name:24} {method:22} {rms:8.4f} {de.mean():9.2f} {de.max():9.2f}")
     return rows
 
 

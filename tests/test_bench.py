@@ -31,22 +31,58 @@ def test_every_method_is_finite_on_the_well_conditioned_set(quick):
     ).startswith("HPS")
 
 
+def _by(result):
+    return {(r["method"], r["mode"], r["task"]): r for r in result["accuracy"]["results"]}
+
+
+def test_both_modes_per_set_and_per_family(quick):
+    from relight.bench import data
+
+    _, result = quick
+    by = _by(result)
+    assert ("spectral-fit", "rgb", "relighting") not in by  # a method that needs SPDs has no RGB-only row
+    for method in ("classical", "bilinear", "cat:learned", "auto"):
+        for mode in ("spectral", "rgb"):
+            row = by[(method, mode, "relighting")]
+            assert set(row["per_set"]) == set(data.evaluation_sets(quick=True))
+            assert set(row["per_family"]) == {data.family(n) for n in data.QUICK_LIGHTS}
+            # the groups partition the samples
+            assert sum(g["n"] for g in row["per_family"].values()) == row["n"]
+            pooled = sum(g["n"] * g["mean_de00"] for g in row["per_set"].values()) / row["n"]
+            assert pooled == pytest.approx(row["mean_de00"], rel=1e-9)
+    # an RGB method sees only the RGB: both modes agree for it, but not for auto, which decides differently
+    assert (
+        by[("cat:learned", "rgb", "relighting")]["mean_de00"]
+        == by[("cat:learned", "spectral", "relighting")]["mean_de00"]
+    )
+
+
+def test_auto_is_within_ten_percent_of_the_best_in_both_modes(quick):
+    _, result = quick
+    by = _by(result)
+    for mode in ("spectral", "rgb"):
+        for task in ("reflection", "relighting"):
+            rows = [r for (m, md, t), r in by.items() if md == mode and t == task and m != "auto"]
+            best = min(r["mean_de00"] for r in rows)
+            assert by[("auto", mode, task)]["mean_de00"] <= 1.1 * best, (mode, task)
+
+
 def test_bilinear_beats_classical_on_reflection(quick):
     _, result = quick
-    by = {(r["method"], r["task"]): r for r in result["accuracy"]["results"]}
+    by = _by(result)
     for task in ("reflection", "relighting"):
-        assert by[("bilinear", task)]["mean_de00"] < by[("classical", task)]["mean_de00"]
-        assert by[("bilinear", task)]["p95_de00"] < by[("classical", task)]["p95_de00"]
+        assert by[("bilinear", "spectral", task)]["mean_de00"] < by[("classical", "spectral", task)]["mean_de00"]
+        assert by[("bilinear", "spectral", task)]["p95_de00"] < by[("classical", "spectral", task)]["p95_de00"]
 
 
 def test_training_and_evaluation_sets_are_apart(quick):
     from relight.bench import data
-    from relight.methods import spectral
+    from relight.methods import training
 
     _, result = quick
-    train = spectral.training_reflectances(data.CMFS)
+    train = training.training_reflectances(data.CMFS)
     ev = data.evaluation_reflectances(quick=True)
-    assert np.abs(ev[:, None] - train[None]).max(-1).min() >= data.MIN_DISTANCE
+    assert data.nearest_distance(ev, train).min() >= data.MIN_DISTANCE
     assert set(result["accuracy"]["evaluation_sets"]).isdisjoint(result["accuracy"]["training_sets"])
 
 
@@ -55,7 +91,10 @@ def test_outputs_are_written(quick):
     for name in ("speed_vs_error.png", "conditioning_xy.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     saved = json.loads((out / "bench.json").read_text())
-    assert saved["chart"]["pareto_front"] and "auto" in {p["method"] for p in saved["chart"]["points"]}
+    assert set(saved["chart"]["pareto_front"]) == {"spectral", "rgb"}
+    for mode, points in saved["chart"]["points"].items():
+        assert saved["chart"]["pareto_front"][mode] and "auto" in {p["method"] for p in points}
+    assert "spectral-fit" not in {p["method"] for p in saved["chart"]["points"]["rgb"]}
     for name in ("accuracy.csv", "speed.csv", "side_by_side.csv", "stability.csv"):
         assert len((out / name).read_text().splitlines()) > 2
     assert {r["path"] for r in result["speed"]["global_path"] + result["speed"]["per_pixel_path"]} == {
@@ -77,28 +116,58 @@ def test_pareto_front():
     assert pareto([(1, 5), (10, 6), (2, 1), (3, 3), (2.5, 4)]) == [2, 3, 1]  # (1,5) and (2.5,4) are beaten
 
 
-def test_auto_picks_classical_for_near_white_and_explains():
+def test_auto_explains_its_choice_from_rgb_lights():
     from relight.engine import plan_relight
 
     p = plan_relight((1, 1, 1), (1.0, 1.0, 1.001), method="auto")
-    assert p.plan.description.startswith("auto chose classical") and "white" in p.plan.description
-    p = plan_relight((0.4, 0.9, 1.0), (1.0, 0.9, 0.1), method="auto")
-    assert p.plan.description.startswith("auto chose bilinear")
-    assert "auto chose" in p.describe()
+    assert p.plan.description.startswith("auto chose classical") and "tolerance" in p.plan.description
+    p = plan_relight((0.4, 0.9, 1.0), (1.0, 0.9, 0.1), method="auto")  # the paper's lights, far apart
+    assert p.plan.description.startswith("auto chose bilinear:learned") and "training lights" in p.plan.description
+    assert "auto chose" in p.describe()  # what relight apply -v prints
+    maps = plan_relight(np.ones((2, 2, 3)), np.full((2, 2, 3), 0.5), method="auto", shape=(2, 2))
+    assert maps.plan.description.startswith("auto chose classical: light maps")
 
 
-def test_auto_uses_spectra_only_when_the_gain_is_real():
+def test_auto_decides_on_training_data_with_spds():
+    from relight.engine import plan_relight
+
+    far = plan_relight("D65", "HPS", method="auto")
+    assert far.plan.description.startswith("auto chose spectral-fit:rootpoly:")
+    assert "238 measured training reflectances (fits cross-validated)" in far.plan.description
+    near = plan_relight("D65", "D50", method="auto", method_options={"tolerance": 2.0})
+    assert near.plan.description.startswith("auto chose classical")  # cheapest within a loose tolerance
+
+
+def test_auto_rule():
+    from relight.methods import auto
+
+    errors = {"classical": 5.0, "bilinear": 2.2, "cat:bradford": 2.1, "spectral-fit": 2.0}
+    assert auto.choose(errors, tolerance=0.5)[0] == "cat:bradford"  # within 5% of the best: the cheaper wins
+    assert auto.choose(errors, tolerance=0.5, margin=0.0)[0] == "spectral-fit"
+    assert auto.choose(errors, tolerance=3.0)[0] == "bilinear"
+    assert auto.choose({"classical": 0.5, "spectral-fit": 0.1}, tolerance=1.0)[0] == "classical"
+
+
+def test_auto_decisions_are_reproducible():
+    """The same pair gives the same decision, word for word, with the caches emptied and in a new process."""
+    import subprocess
+    import sys
+
     from relight.engine import plan_relight
     from relight.methods import auto
 
-    near = plan_relight("D65", "D50", method="auto", method_options={"tolerance": 1.0})
-    assert near.plan.description.startswith("auto chose classical")
-    far = plan_relight("D65", "HPS", method="auto")
-    assert far.plan.description.split(":")[0] == "auto chose spectral-fit"
-    errors = {"classical": 5.0, "bilinear": 2.2, "cat:bradford": 2.1, "spectral-fit": 2.0}
-    assert auto.choose(errors, tolerance=1.0)[0] == "bilinear"  # within GAIN of the best: the cheaper wins
-    assert auto.choose(errors, tolerance=3.0)[0] == "bilinear"
-    assert auto.choose({"classical": 0.5, "spectral-fit": 0.1}, tolerance=1.0)[0] == "classical"
+    pairs = [("FL11", "LED-B3"), ((0.4, 0.9, 1.0), (1.0, 0.9, 0.1))]
+    first = [plan_relight(*p, method="auto").plan.description for p in pairs]
+    auto.DECISIONS.clear()
+    auto.BANKS.clear()
+    auto.RANKINGS.clear()
+    assert [plan_relight(*p, method="auto").plan.description for p in pairs] == first
+    code = (
+        "from relight.engine import plan_relight\n"
+        f"for p in {pairs!r}: print(plan_relight(*p, method='auto').plan.description)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert out.stdout.splitlines() == first
 
 
 def test_bench_command_refuses_a_bad_output(tmp_path):

@@ -15,6 +15,7 @@ oiio = pytest.importorskip("OpenImageIO")
 import relight  # noqa: E402
 from relight import ocio as rocio  # noqa: E402
 from relight.cli import build_parser  # noqa: E402
+from relight.engine import plan_request  # noqa: E402
 from relight.errors import NotExportable, UnknownName, UsageError  # noqa: E402
 from relight.request import RelightRequest  # noqa: E402
 from relight.spaces import working_space  # noqa: E402
@@ -36,6 +37,8 @@ MATRIX_RELIGHTS = [
     ("mallett2019", dict(source="D65", target="A", method="spectral:mallett2019")),
     ("spectral_fit", dict(source="D65", target="FL11", method="spectral-fit", space="ACEScg")),
     ("spectral_fit_de2000", dict(source="D65", target="A", method="spectral-fit:de2000")),
+    ("bilinear_learned", dict(source="0.4,0.9,1.0", target="1.0,0.9,0.1", method="bilinear:learned", space="ACEScg")),
+    ("cat_learned", dict(source="D65", target="FL11", method="cat:learned")),
 ]
 
 
@@ -285,6 +288,22 @@ def test_per_pixel_light_map_is_refused(tmp_path):
     write_exr(light, np.full((4, 4, 3), 0.5, np.float32))
     with pytest.raises(NotExportable, match="a per-pixel light map is not one light"):
         rocio.build([RelightRequest(str(light), "D65")], bake=True)  # not even baked: a LUT is one per image
+
+
+def test_auto_exports_the_matrix_method_it_chose_and_names_it(tmp_path):
+    # with SPDs auto would pick the per-pixel root-polynomial fit for a relight; an export asks for one
+    # matrix instead, says which, and holds exactly that method's matrix
+    request = RelightRequest("A", "FL11", method="auto")
+    assert plan_request(request).matrix is None
+    out = tmp_path / "out"
+    rocio.write(rocio.build([rocio.Look(request, "auto")]), out)
+    text = (out / "auto.clf").read_text()
+    chosen = re.search(r"method auto \(auto chose (\S+)\)", text).group(1)
+    values = re.search(r"<Array dim=\"3 3\">(.*?)</Array>", text, re.S).group(1).split()
+    expected = plan_request(RelightRequest("A", "FL11", method=chosen)).matrix
+    np.testing.assert_allclose(np.array(values, float).reshape(3, 3), expected, rtol=1e-14, atol=1e-15)
+    with pytest.raises(NotExportable, match="works per pixel"):  # the method itself is not exportable
+        rocio.build([RelightRequest("A", "FL11", method="spectral-fit:rootpoly")])
 
 
 def test_look_names_are_sanitised_by_a_clear_rule():

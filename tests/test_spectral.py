@@ -11,7 +11,13 @@ from relight.illuminants import resolve
 from relight.methods import spectral
 
 CMFS = "CIE 1931 2 Degree Standard Observer"
-SPECTRAL = ("spectral:smits1999", "spectral:mallett2019", "spectral-fit", "spectral-fit:de2000")
+SPECTRAL = (
+    "spectral:smits1999",
+    "spectral:mallett2019",
+    "spectral-fit",
+    "spectral-fit:de2000",
+    "spectral-fit:rootpoly",
+)
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,5 @@
-"""The PNGs: speed against error with the Pareto front, and ⊘'s conditioning on a chromaticity diagram.
+"""The PNGs: speed against error with the Pareto front (a panel per mode: SPDs known, RGB only), and
+⊘'s conditioning on a chromaticity diagram.
 
 matplotlib is an optional dependency (``pip install relight[bench]``), imported here only, Agg backend.
 """
@@ -27,13 +28,10 @@ def pareto(points: list[tuple[float, float]]) -> list[int]:
     return sorted(front, key=lambda i: points[i][0])
 
 
-def speed_vs_error(rows: list[dict], path: str, title: str) -> list[str]:
-    """rows: method, frame_mpix_s, mean_de00. Returns the methods on the Pareto front."""
-    plt = _pyplot()
+def _panel(ax, rows: list[dict], title: str) -> list[str]:
     rows = [r for r in rows if np.isfinite(r["mean_de00"]) and np.isfinite(r["frame_mpix_s"])]
     pts = [(r["frame_mpix_s"], r["mean_de00"]) for r in rows]
     front = pareto(pts)
-    fig, ax = plt.subplots(figsize=(9, 6), dpi=110)
     for i, r in enumerate(rows):
         auto = r["method"] == "auto"
         ax.scatter(
@@ -47,15 +45,25 @@ def speed_vs_error(rows: list[dict], path: str, title: str) -> list[str]:
     ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], "-", color="tab:blue", lw=1.2, label="Pareto front")
     ax.scatter([], [], marker="*", color="crimson", s=90, label="auto")
     ax.set_xscale("log")
-    ax.set_xlabel("speed: one frame incl. planning a new light pair (Mpixel/s, log; image size in the title)")
+    ax.set_xlabel("speed: one frame incl. planning a new light pair (Mpixel/s, log)")
     ax.set_ylabel("relighting error: mean ΔE00 vs spectral ground truth")
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
+    return [rows[i]["method"] for i in front]
+
+
+def speed_vs_error(panels: dict[str, list[dict]], path: str, title: str) -> dict[str, list[str]]:
+    """One panel per mode ({panel title: rows of method, frame_mpix_s, mean_de00}), side by side; returns
+    each panel's Pareto front (methods, by speed)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(panels), figsize=(8 * len(panels), 6), dpi=100, squeeze=False)
+    fronts = {name: _panel(ax, rows, name) for ax, (name, rows) in zip(axes[0], panels.items(), strict=True)}
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
-    return [rows[i]["method"] for i in front]
+    return fronts
 
 
 def conditioning_map(path: str, n: int = 200) -> None:

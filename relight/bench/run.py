@@ -34,6 +34,27 @@ def _csv(path: str, rows: list[dict]) -> None:
             w.writerow({k: r.get(k) for k in keys})
 
 
+def chart_points(acc: dict, spd: dict) -> dict[str, list[dict]]:
+    """Per mode, each method's speed (a frame with a new light pair) and relighting error in that mode."""
+    by = {(r["method"], r["mode"], r["task"]): r for r in acc["results"]}
+    out = {}
+    for mode in accuracy.MODES:
+        speeds = {s["method"]: s for s in spd["global_path"] if s.get("mode", "spectral") == "spectral"}
+        speeds.update({s["method"]: s for s in spd["global_path"] if s.get("mode") == mode})
+        out[mode] = [
+            dict(
+                method=name,
+                frame_mpix_s=s["frame_mpix_s"],
+                apply_mpix_s=s["apply_mpix_s"],
+                mean_de00=by[(name, mode, "relighting")]["mean_de00"],
+                reflection_mean_de00=by[(name, mode, "reflection")]["mean_de00"],
+            )
+            for name, s in speeds.items()
+            if (name, mode, "relighting") in by
+        ]
+    return out
+
+
 def run(outdir: str, quick: bool = False, log=print) -> dict:
     """Run everything and write bench.json, accuracy.csv, speed.csv, stability.csv, speed_vs_error.png and
     conditioning_xy.png into ``outdir`` (created). Returns the JSON's content."""
@@ -46,21 +67,14 @@ def run(outdir: str, quick: bool = False, log=print) -> dict:
     spd = speed.run(accuracy.variants(), quick, log)
     log("stability")
     stab = stability.run(quick, log)
-    by = {(r["method"], r["task"]): r for r in acc["results"]}
-    points = [
-        dict(
-            method=s["method"],
-            frame_mpix_s=s["frame_mpix_s"],
-            apply_mpix_s=s["apply_mpix_s"],
-            mean_de00=by[(s["method"], "relighting")]["mean_de00"],
-            reflection_mean_de00=by[(s["method"], "reflection")]["mean_de00"],
-        )
-        for s in spd["global_path"]
-    ]
+    points = chart_points(acc, spd)
     chart_path = os.path.join(outdir, "speed_vs_error.png")
-    front = chart.speed_vs_error(
-        points, chart_path, f"{command}  ({spd['image']}, {data.SPACE}; error: relighting task)"
+    fronts = chart.speed_vs_error(
+        {f"{accuracy.MODE_TITLES[mode]}: relighting, evaluation lights": pts for mode, pts in points.items()},
+        chart_path,
+        f"{command}  ({spd['image']}, {data.SPACE}; error: relighting task, evaluation lights and reflectances)",
     )
+    front = dict(zip(points, fronts.values(), strict=True))
     chart.conditioning_map(os.path.join(outdir, "conditioning_xy.png"), n=80 if quick else 240)
     result = dict(
         command=command,
@@ -69,7 +83,7 @@ def run(outdir: str, quick: bool = False, log=print) -> dict:
         accuracy=acc,
         speed=spd,
         stability=stab,
-        chart=dict(points=points, pareto_front=front),
+        chart=dict(points=points, pareto_front=front),  # per mode
         seconds=time.perf_counter() - t0,
     )
     with open(os.path.join(outdir, "bench.json"), "w") as f:
@@ -78,7 +92,8 @@ def run(outdir: str, quick: bool = False, log=print) -> dict:
     _csv(os.path.join(outdir, "speed.csv"), spd["global_path"] + spd["per_pixel_path"])
     _csv(os.path.join(outdir, "side_by_side.csv"), spd["side_by_side"])
     _csv(os.path.join(outdir, "stability.csv"), stab["rows"])
-    log(f"Pareto front: {', '.join(front)}")
+    for mode, methods in front.items():
+        log(f"Pareto front ({accuracy.MODE_TITLES[mode]}): {', '.join(methods)}")
     log(
         f"wrote {outdir}/bench.json, accuracy.csv, speed.csv, side_by_side.csv, stability.csv, "
         f"speed_vs_error.png, conditioning_xy.png in {result['seconds']:.1f} s"

@@ -3,7 +3,8 @@
 - global path: for every variant, a relight of :data:`PAIR` planned by ``relight.plan_relight`` with the
   per-pair caches emptied (spectral-fit's fits, auto's decisions: the cost of a new light pair; the
   coefficients and colour-science's import are warm), then applied into an existing output, best of N.
-  ``frame_mpix_s`` counts plan + apply for one frame; ``apply_mpix_s`` the apply alone.
+  ``frame_mpix_s`` counts plan + apply for one frame; ``apply_mpix_s`` the apply alone. ``auto`` has a
+  second row, mode "rgb": the same lights given as r,g,b triples, where it decides between training lights.
 - per-pixel path: 4K light maps (gradients) for both lights, classical and bilinear only.
 - side by side, in memory: the engine's matrix apply vs OCIO's CPU processor (PackedImageDesc, in
   place), ``cv2.transform(dst=)``, ``np.matmul(out=)`` and colour-science's ``chromatic_adaptation``
@@ -35,7 +36,7 @@ def best_of(fn, n: int) -> float:
 def _clear_pair_caches() -> None:
     from relight.methods import auto, spectral
 
-    spectral.FITS.clear()
+    spectral.FITS.clear()  # spectral-fit's and rootpoly's fits
     auto.DECISIONS.clear()
 
 
@@ -67,6 +68,11 @@ def run(variants: list[dict], quick: bool = False, log=print) -> dict:
     image = np.random.default_rng(2004).random((h, w, 3), dtype=np.float32)
     out = np.empty_like(image)
     src, dst = PAIR
+    from relight.illuminants import resolve
+    from relight.spaces import working_space
+
+    ws = working_space(data.SPACE)
+    rgb_pair = tuple(tuple(resolve(x, ws, cmfs=data.CMFS).rgb) for x in PAIR)  # the same lights as r,g,b
     rows = []
     for v in variants:
         opts = dict(space=data.SPACE, method=v["method"], cmfs=data.CMFS)
@@ -77,25 +83,35 @@ def run(variants: list[dict], quick: bool = False, log=print) -> dict:
             _clear_pair_caches()
             return plan_relight(src, dst, **opts)
 
-        p = plan()
-        p.apply(image[:2])  # compile / warm up the kernel
-        plan_s = best_of(plan, n)
-        apply_s = best_of(lambda p=p: p.apply(image, out=out), n)
-        rows.append(
-            dict(
-                method=v["label"],
-                path="global",
-                kind="matrix" if p.matrix is not None else "per-pixel kernel",
-                plan_s=plan_s,
-                apply_s=apply_s,
-                apply_mpix_s=mpix / apply_s,
-                frame_mpix_s=mpix / (plan_s + apply_s),
+        modes = [("spectral", plan)]
+        if v["method"] == "auto":  # auto decides differently from RGB triples: its own row for that mode
+
+            def plan_rgb(opts=opts):
+                _clear_pair_caches()
+                return plan_relight(*rgb_pair, **opts)
+
+            modes.append(("rgb", plan_rgb))
+        for mode, planner in modes:
+            p = planner()
+            p.apply(image[:2])  # compile / warm up the kernel
+            plan_s = best_of(planner, n)
+            apply_s = best_of(lambda p=p: p.apply(image, out=out), n)
+            rows.append(
+                dict(
+                    method=v["label"],
+                    mode=mode,
+                    path="global",
+                    kind="matrix" if p.matrix is not None else "per-pixel kernel",
+                    plan_s=plan_s,
+                    apply_s=apply_s,
+                    apply_mpix_s=mpix / apply_s,
+                    frame_mpix_s=mpix / (plan_s + apply_s),
+                )
             )
-        )
-        log(
-            f"  {v['label']:36} plan {plan_s * 1e3:8.2f} ms  apply {apply_s * 1e3:7.2f} ms  "
-            f"{mpix / (plan_s + apply_s):8.1f} Mpix/s"
-        )
+            log(
+                f"  {v['label'] + (' (RGB only)' if mode == 'rgb' else ''):36} plan {plan_s * 1e3:8.2f} ms  "
+                f"apply {apply_s * 1e3:7.2f} ms  {mpix / (plan_s + apply_s):8.1f} Mpix/s"
+            )
     ramp = np.linspace(0, 1, w, dtype=np.float32)[None, :, None]
     a, b = np.array([0.4, 0.9, 1.0], np.float32), np.array([1.0, 0.9, 0.1], np.float32)
     old = np.ascontiguousarray(np.broadcast_to(a * (1 - ramp) + b * ramp, image.shape))

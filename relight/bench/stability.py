@@ -281,7 +281,9 @@ def run(quick: bool = False, log=print) -> dict:
 
     ws = working_space(data.SPACE)
     refl = data.evaluation_reflectances(quick)
-    methods = [m.name for m in relight.methods()]
+    from .accuracy import SLOW
+
+    methods = [m.name for m in relight.methods() if not (quick and m.name in SLOW)]  # quick: no slow fits
     rows = (
         monochromatic(methods, refl, ws)
         + singular_divisors(refl, ws, 40 if quick else 120)

@@ -1,33 +1,38 @@
 """The registry of relight methods: one signature, one dispatcher.
 
 A method takes the old and new illuminants and a :class:`Context` and returns a :class:`Plan`: a 3x3
-matrix in the working space when the relight is linear (every method here, for global lights), or a
-per-pixel function when the lights are image maps. Names match regardless of case and punctuation
-(``CAT16`` = ``cat:cat16``).
+matrix in the working space when the relight is linear, or a per-pixel function: for image-map lights,
+and for the nonlinear methods (``spectral:smits1999``, ``spectral-fit:rootpoly``) with global lights too.
+Names match regardless of case and punctuation (``CAT16`` = ``cat:cat16``).
 
 The list is written out here, in order: each family module (:mod:`~relight.methods.classical`,
-:mod:`~relight.methods.bilinear`, :mod:`~relight.methods.cat`, :mod:`~relight.methods.spectral`,
-:mod:`~relight.methods.auto`) defines its :class:`Method` objects and imports only
-:mod:`~relight.methods.base` and the core; none registers itself, and none imports this module.
+:mod:`~relight.methods.bilinear`, :mod:`~relight.methods.learned_bilinear`, :mod:`~relight.methods.cat`,
+:mod:`~relight.methods.learned`, :mod:`~relight.methods.spectral`, :mod:`~relight.methods.rootpoly`,
+:mod:`~relight.methods.auto`) defines its :class:`Method` objects and imports only its siblings and the
+core (:mod:`~relight.methods.training` holds the protocol's training spectra; the learned methods' fits
+also read :mod:`relight.spaces`); none registers itself, and none imports this module.
 """
 
 from __future__ import annotations
 
 from ..coefficients import canonical_key
-from . import auto, bilinear, cat, classical, spectral
+from . import auto, bilinear, cat, classical, learned, learned_bilinear, rootpoly, spectral
 from .base import CACHE_SIZE, LRU, Context, Method, Plan, fmt
 from .bilinear import coefficients_for
 
 _BEFORE_AUTO: tuple[Method, ...] = (
     classical.CLASSICAL,
     bilinear.BILINEAR,
+    learned_bilinear.LEARNED_BILINEAR,
     cat.BRADFORD,
     cat.CAT02,
     cat.CAT16,
+    learned.LEARNED,
     spectral.SMITS1999,
     spectral.MALLETT2019,
     spectral.SPECTRAL_FIT,
     spectral.SPECTRAL_FIT_DE2000,
+    rootpoly.ROOTPOLY,
 )
 #: Every method, in the order :func:`methods` lists them; ``auto`` chooses among the ones before it.
 ALL: tuple[Method, ...] = (*_BEFORE_AUTO, auto.make_method(_BEFORE_AUTO))

@@ -1,6 +1,7 @@
-"""The compiled per-pixel loop of the Smits 1999 relight (see :mod:`relight.methods.spectral`).
+"""The compiled per-pixel loops of the spectral methods: Smits 1999 (:mod:`relight.methods.spectral`) and
+the root-polynomial fit (:mod:`relight.methods.rootpoly`).
 
-One pass over interleaved (N, 3) rows: the pixel's reflectance estimate in linear Rec.709, Smits' three
+Smits: one pass over interleaved (N, 3) rows: the pixel's reflectance estimate in linear Rec.709, Smits' three
 non-zero basis weights (smallest channel -> white, middle - smallest -> the secondary opposite the
 smallest channel, largest - middle -> the primary of the largest), and the relit colour
 ``gain * c + D @ w``. It equals :func:`relight.methods.spectral.smits_weights` followed by the matrix product,
@@ -10,6 +11,7 @@ without the (N, 7) weights in memory. ``fastmath`` keeps IEEE NaN/Inf (as :mod:`
 from __future__ import annotations
 
 import numba
+import numpy as np
 
 from ..kernels import FAST
 
@@ -37,3 +39,17 @@ def smits_relight(src, p, gain, d, out):  # pragma: no cover - compiled
         for ch in range(3):
             v = src[i, ch] * gain[ch] + lo * d[ch, 0] + ws * d[ch, 1 + imin] + wp * d[ch, 4 + imax]
             out[i, ch] = v
+
+
+@numba.njit(parallel=True, fastmath=FAST, cache=True)
+def rootpoly_relight(src, m, out):  # pragma: no cover - compiled
+    """out[i] = m @ (r, g, b, ±√|rg|, ±√|gb|, ±√|rb|) of src[i]; m is (3, 6). Equals
+    :func:`relight.methods.rootpoly.terms` followed by the product."""
+    for i in numba.prange(src.shape[0]):
+        r, g, b = src[i, 0], src[i, 1], src[i, 2]
+        sr = np.sign(r) * np.sqrt(np.abs(r))  # √|x|·√|y|, not √|xy|: no overflow or underflow of the product
+        sg = np.sign(g) * np.sqrt(np.abs(g))
+        sb = np.sign(b) * np.sqrt(np.abs(b))
+        t3, t4, t5 = sr * sg, sg * sb, sr * sb
+        for ch in range(3):
+            out[i, ch] = m[ch, 0] * r + m[ch, 1] * g + m[ch, 2] * b + m[ch, 3] * t3 + m[ch, 4] * t4 + m[ch, 5] * t5

@@ -20,7 +20,9 @@ from ..request import RelightRequest
 
 _NAME_OK = re.compile(r"^[A-Za-z0-9_.][A-Za-z0-9_.\-]*$")
 PRESET_KEYS = {"from", "to", "space", "method", "coefficients", "alpha", "blend", "name"}
-MATRIX_METHODS = "classical, bilinear, cat:*, spectral:mallett2019, spectral-fit"
+MATRIX_METHODS = (
+    "classical, bilinear, bilinear:learned, cat:*, spectral:mallett2019, spectral-fit, spectral-fit:de2000 or auto"
+)
 
 
 class Look(NamedTuple):
@@ -138,7 +140,8 @@ def plan_look(request: RelightRequest, cfg, *, bake: bool = False):
     if isinstance(request, tuple):  # a Look
         request = request[0]
     try:
-        plan = plan_request(request, config=cfg)
+        # auto chooses among one-matrix methods unless a LUT is baked (which holds a per-pixel relight)
+        plan = plan_request(request, config=cfg, method_options=None if bake else {"matrix_only": True})
     except RelightError:
         raise
     except ValueError as exc:  # the engine's own: a bad light, space or option of this request
@@ -162,13 +165,16 @@ def plan_look(request: RelightRequest, cfg, *, bake: bool = False):
 plan_matrix = plan_look  # the earlier name: a matrix plan, or NotExportable
 
 
+_AUTO_CHOICE = re.compile(r"(auto chose \S+): ")  # the first words of an auto plan's description
+
+
 def describe(request: RelightRequest, plan) -> str:
     """The look's description: the lights (name and rgb), the method and its options, the working space."""
     k = request.coefficients or ("computed from CMFs for the space" if plan.method == "bilinear" else None)
     parts = [
         f"relight from {plan.source.name} (rgb {fmt(plan.source.rgb)})"
         f" to {plan.target.name} (rgb {fmt(plan.target.rgb)})",
-        f"method {plan.method}",
+        f"method {plan.method}" + (f" ({chosen[1]})" if (chosen := _AUTO_CHOICE.match(plan.plan.description)) else ""),
     ]
     if k:
         parts.append(f"coefficients {k}")
