@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/study_training.py [--skip-rgb] [--skip-spectral] [--json OUT.json]
+    python benchmarks/study_training.py [--skip-rgb] [--skip-spectral] [--skip-auto | --only-auto] [--json OUT.json]
 
 Nothing here fits, tunes or chooses on evaluation data; the evaluation column (the bench's relighting
 pairs of evaluation lights and its evaluation reflectances) is printed only to report how each choice
@@ -19,6 +19,9 @@ does there.
   ⊗, 27 numbers, from the CMF-derived ones; and kept coherent, 18 numbers), a relight matrix that also
   depends smoothly on the two lights' chromaticities (the 4-sensor von Kries times learned degree-2
   polynomial corrections), and a kernel regression of per-pair least-squares matrices over the bank.
+- **auto's rule from RGB lights** (``--only-auto``): the same split; the candidates fitted on half A, the
+  rule's nearest pairs and bank ranking taken from A, its choices scored on 800 pairs of half B; the
+  shipped rule against the nearest pairs deciding alone, and against each candidate always.
 """
 
 from __future__ import annotations
@@ -346,20 +349,103 @@ def rgb_study(ws, rows, only_bilinear: bool = False) -> None:
         _report(f"4 sensors x kernel regression, h {h:g}", score(model, None, val), score(model, None, ev), rows)
 
 
+def classical_model(ws):
+    """diag(t / s) in the working space's RGB, in XYZ around it."""
+    m, mi = ws.rgb_to_xyz, np.linalg.inv(ws.rgb_to_xyz)
+    return lambda p, s, t: m @ (((t @ mi.T) / (s @ mi.T))[:, :, None] * np.eye(3)) @ mi
+
+
+def auto_study(ws, rows) -> None:
+    """auto's rule from RGB lights, validated on training lights alone: the candidates fitted on half A of
+    the training lights (as in the RGB study), the rule's nearest pairs and bank ranking taken from A,
+    its choices scored on 800 pairs of half B. Compares the shipped rule (the nearest pairs decide only
+    within tolerance, else the ranking over the bank) with the nearest pairs deciding alone."""
+    import colour
+
+    import relight
+    from relight.methods import auto, learned_bilinear
+
+    bank = Bank(ws, training.measured_reflectances(CMFS))
+    rng = np.random.default_rng(11)
+    names = list(training.training_lights(CMFS))
+    half = rng.random(len(names)) < 0.5
+    a = [n for n, h in zip(names, half, strict=True) if h]
+    b = [n for n, h in zip(names, half, strict=True) if not h]
+    train, val_pairs = bank.stack(_pairs(a, 400, rng)), _pairs(b, 800, rng)
+    computed = relight.coefficients(ws.name).K
+    bil = bilinear_model(ws)
+    coherent = lambda p, s, t: bil(learned_bilinear.coherent(p, computed).ravel(), s, t)  # noqa: E731
+    bradford = np.asarray(colour.adaptation.CAT_BRADFORD, float)
+    t3 = fit(sensors_model(3), bradford.ravel(), train).reshape(3, 3)
+    t4 = fit(
+        sensors_model(4), np.vstack([t3, np.random.default_rng(0).normal(size=3) * 0.3 + (0, 1, 0)]).ravel(), train
+    )
+    candidates = {  # auto's RGB candidates, cheapest first, each fitted on half A where it learns
+        "classical": (classical_model(ws), None),
+        "bilinear": (bil, computed.ravel()),
+        "bilinear:learned": (coherent, fit(coherent, np.zeros(18), train)),
+        "cat:bradford": (sensors_model(3), bradford.ravel()),
+        "cat:learned": (sensors_model(4), t4),
+    }
+
+    def per_pair(pairs):  # {candidate: ΔE00 (P, N)}
+        pack = bank.stack(pairs)
+        return {n: score(m, p, pack).reshape(len(pairs), -1) for n, (m, p) in candidates.items()}
+
+    uv_of = {n: uv(bank.white[n]) for n in names}
+    uv_a = np.stack([uv_of[n] for n in a])
+    near = []
+    for s, t in val_pairs:  # auto.neighbour_errors' rule: both lights' u'v' distances summed, over A x A
+        joint = np.linalg.norm(uv_a - uv_of[s], axis=1)[:, None] + np.linalg.norm(uv_a - uv_of[t], axis=1)[None, :]
+        near.append([divmod(int(k), len(a)) for k in np.argsort(joint, axis=None, kind="stable")[: auto.NEIGHBOURS]])
+    needed = sorted({ij for pairs in near for ij in pairs})
+    index = {ij: k for k, ij in enumerate(needed)}
+    near_de = {n: d.mean(axis=1) for n, d in per_pair([(a[i], a[j]) for i, j in needed]).items()}
+    ranking = {
+        n: d.mean() for n, d in per_pair(_pairs(a, auto.BANK_PAIRS, np.random.default_rng(auto.BANK_SEED))).items()
+    }
+    bank_best = min(ranking, key=ranking.get)
+    val = per_pair(val_pairs)
+    tolerance = auto.DEFAULT_TOLERANCE
+    picks = {"nearest pairs alone": [], "nearest within tolerance, else the bank's best (shipped)": []}
+    for pairs in near:
+        errs = {n: float(np.mean([near_de[n][index[ij]] for ij in pairs])) for n in candidates}
+        within = [n for n, e in errs.items() if e <= tolerance]
+        bound = (1 + auto.MARGIN) * min(errs.values())
+        alone = within[0] if within else next(n for n, e in errs.items() if e <= bound)
+        picks["nearest pairs alone"].append(alone)
+        picks["nearest within tolerance, else the bank's best (shipped)"].append(within[0] if within else bank_best)
+    print(
+        f"\nauto from RGB lights: candidates fitted on 400 pairs of {len(a)} training lights, rules scored on 800 "
+        f"pairs of the other {len(b)}; the bank's best (200 pairs of A): {bank_best}"
+    )
+    for name in candidates:
+        _report(f"always {name}", val[name].ravel(), rows=rows)
+    for rule, chosen in picks.items():
+        d = np.stack([val[n][k] for k, n in enumerate(chosen)])
+        counts = ", ".join(f"{n} {chosen.count(n)}" for n in candidates if chosen.count(n))
+        _report(f"rule: {rule}", d.ravel(), rows=rows)
+        print(f"    chose: {counts}")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-rgb", action="store_true")
     parser.add_argument("--skip-spectral", action="store_true")
     parser.add_argument("--only-bilinear", action="store_true", help="of the RGB ideas, only the bilinear ones")
+    parser.add_argument("--skip-auto", action="store_true", help="skip the validation of auto's RGB rule")
+    parser.add_argument("--only-auto", action="store_true", help="only the validation of auto's RGB rule")
     parser.add_argument("--json", help="write the rows to this file")
     args = parser.parse_args(argv)
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}; command: python benchmarks/study_training.py")
     ws = working_space(data.SPACE)
-    rows: dict[str, list] = {"spectral": [], "rgb": []}
-    if not args.skip_spectral:
+    rows: dict[str, list] = {"spectral": [], "rgb": [], "auto": []}
+    if not (args.skip_spectral or args.only_auto):
         spectral_study(ws, rows["spectral"])
-    if not args.skip_rgb:
+    if not (args.skip_rgb or args.only_auto):
         rgb_study(ws, rows["rgb"], args.only_bilinear)
+    if not args.skip_auto:
+        auto_study(ws, rows["auto"])
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
