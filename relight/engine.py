@@ -151,7 +151,7 @@ def plan_relight(
             raise ValueError(f"unknown input colour space {input_space!r} in {cfg.getName() or 'the config'}")
         if cs.getName() != ws.name:
             rp["input_space"] = cs.getName()
-            if is_scene_linear(cs):
+            if is_scene_linear(cs, cfg):  # with the config: spaces without an encoding (v1, Blender) too
                 to_working = np.linalg.inv(ws.rgb_to_xyz) @ working_space(cs.getName(), config=cfg).rgb_to_xyz
                 rp.update(to_working=to_working, from_working=np.linalg.inv(to_working))
             else:

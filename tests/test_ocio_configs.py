@@ -552,6 +552,8 @@ def test_a_relight_equals_the_studio_configs_and_ocio_conversions(kind, kind_con
     np.testing.assert_allclose(plan.matrix, studio.matrix, rtol=0, atol=1e-6)  # the same primaries
     # pixels in another linear space of the config: OCIO's conversions around the matrix
     got = relight.relight(img, "D65", "A", space=space, input_space=other, config=path)
+    # a linear input space is one matrix around the relight (not OCIO per pixel), tagged or not
+    assert relight.plan_relight("D65", "A", space=space, input_space=other, config=path).matrix is not None
     into = apply_cpu(cfg.getProcessor(other, space), img).astype(np.float64)
     want = apply_cpu(cfg.getProcessor(space, other), into @ plan.matrix.T)
     assert_close(got, want, 1e-5)
