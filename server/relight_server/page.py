@@ -207,7 +207,8 @@ async def example(request: Request):
     "/v1/info",
     summary="An image's parts, channels, layers and detected colour space",
     description="From the header alone, as `relight info`: every part (and MIP level), its size, channels, "
-    "pixel types and colour layers, and the colour space `relight apply` would assume, with why.",
+    "pixel types, colour layers and data layers (copied by `relight apply`, with why), and the colour space "
+    "`relight apply` would assume, with why.",
     responses=openapi_responses(*IMAGE_ERRORS),
     openapi_extra={"requestBody": _IMAGE_BODY},
 )

@@ -41,18 +41,35 @@ def _image(src: str, expected_format: str):
     return read_image(src)
 
 
-def _layer(image, part: int, layer: str) -> np.ndarray:
-    """The (H, W, 3) float32 R, G, B of ``layer`` (``""``: the plain R, G, B) in part ``part``."""
+def _layers(spec) -> tuple[dict, dict]:
+    """``({prefix: channels} of the colour layers, {prefix: reason} of the data layers)`` of a part, as
+    ``relight apply`` decides them by default (:func:`relight.layers.decide`): a preview shows what a
+    relight does, and a data layer (Cryptomatte, P, N, ids...) is copied, not relit."""
     from relight.io import colour_channel_groups
+    from relight.layers import decide
 
+    decided = {layer.channels: layer for layer in decide(spec)}
+    colour, data = {}, {}
+    for prefix, channels in colour_channel_groups(spec):
+        layer = decided[tuple(channels)]
+        if layer.relit:
+            colour[prefix] = channels
+        else:
+            data[prefix] = layer.reason
+    return colour, data
+
+
+def _layer(image, part: int, layer: str) -> np.ndarray:
+    """The (H, W, 3) float32 R, G, B of colour layer ``layer`` (``""``: the plain R, G, B) in part ``part``."""
     if not 0 <= part < len(image.parts):
         raise UsageError(f"part {part}: the file has {len(image.parts)} part(s), 0 to {len(image.parts) - 1}")
-    spec = image.parts[part].spec
-    groups = dict(colour_channel_groups(spec))
-    if layer not in groups:
-        names = ", ".join(repr(p) if p else "'' (R, G, B)" for p in groups) or "none"
+    colour, data = _layers(image.parts[part].spec)
+    if layer in data:
+        raise UsageError(f"layer {layer!r} is {data[layer]}: relight copies it unchanged, so it has no preview")
+    if layer not in colour:
+        names = ", ".join(repr(p) if p else "'' (R, G, B)" for p in colour) or "none"
         raise UsageError(f"layer {layer!r}: part {part}'s colour layers are {names}")
-    return np.ascontiguousarray(image.parts[part].pixels[..., groups[layer]], dtype=np.float32)
+    return np.ascontiguousarray(image.parts[part].pixels[..., colour[layer]], dtype=np.float32)
 
 
 def downscale(rgb: np.ndarray, long_edge: int) -> np.ndarray:
@@ -192,8 +209,7 @@ def delta_e00(a: np.ndarray, b: np.ndarray, space, exposure: float) -> np.ndarra
 
 @jobs._typed
 def info_job(src: str, expected_format: str) -> dict:
-    """The file's parts (width, height, channels, their types, colour layers) and its colour space."""
-    from relight.io import colour_channel_groups
+    """The file's parts (width, height, channels, their types, colour and data layers) and its colour space."""
     from relight.metadata import channel_formats
     from relight.pipeline import input_space
 
@@ -201,6 +217,7 @@ def info_job(src: str, expected_format: str) -> dict:
     parts = []
     for i, spec in enumerate(specs):
         space, reason = input_space(spec, format_name)
+        colour, data = _layers(spec)
         parts.append(
             {
                 "index": i,
@@ -211,7 +228,8 @@ def info_job(src: str, expected_format: str) -> dict:
                 "height": spec.height,
                 "channels": [str(c) for c in spec.channelnames],
                 "formats": list(channel_formats(spec)),
-                "layers": [prefix for prefix, _ in colour_channel_groups(spec)],
+                "layers": list(colour),
+                "data_layers": [{"layer": prefix, "reason": reason} for prefix, reason in data.items()],
                 "tiled": bool(spec.tile_width),
                 "compression": str(spec.getattribute("compression") or ""),
             }

@@ -162,6 +162,31 @@ def test_info_says_what_relight_info_says(server, files, kind):
         assert [p["layers"] for p in info["parts"]] == [["", "diffuse."], [""]]
 
 
+def test_data_layers_are_named_as_relight_info_names_them_and_have_no_preview(server, tmp_path):
+    # a renderer's beauty with a position layer and a Cryptomatte layer (its attributes as the spec has them)
+    path = tmp_path / "aovs.exr"
+    names = ("R", "G", "B", "P.R", "P.G", "P.B", "CryptoObject00.R", "CryptoObject00.G", "CryptoObject00.B")
+    spec = oiio.ImageSpec(8, 8, len(names), "float")
+    spec.channelnames = names
+    spec.attribute("cryptomatte/0a1b2c3/name", "CryptoObject")
+    spec.attribute("cryptomatte/0a1b2c3/hash", "MurmurHash3_32")
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec) and out.write_image(np.full((8, 8, len(names)), 0.5, np.float32))
+    out.close()
+    data = path.read_bytes()
+    code, _, body = server.post("/v1/info", data)
+    assert code == 200, body
+    (part,) = json.loads(body)["parts"]
+    assert part["layers"] == [""]
+    reasons = {d["layer"]: d["reason"] for d in part["data_layers"]}
+    assert set(reasons) == {"P.", "CryptoObject00."}
+    text = run(*RELIGHT, "info", str(path)).stdout
+    assert all(reason in text for reason in reasons.values()), text  # the words relight info prints
+    doc = problem(server.post("/v1/proxy?" + query(layer="CryptoObject00."), data), 400, "bad-parameter")
+    assert "Cryptomatte" in doc["detail"] and "no preview" in doc["detail"]
+    assert server.post("/v1/proxy?" + query(layer=""), data)[0] == 200
+
+
 # --- previews against oiiotool ------------------------------------------------------------------------
 
 

@@ -295,7 +295,9 @@ function showInfo(info) {
     const name = part.name ? ` “${part.name}”` : "";
     const types = [...new Set(part.formats)].join("/");
     const groups = part.layers.map((l) => (l ? l.slice(0, -1) : "RGB")).join(", ") || "none (not relit)";
-    row(`Part ${part.index}${name}`, `${part.width}×${part.height}, ${part.channels.join(" ")} (${types}); layers: ${groups}`);
+    const data = (part.data_layers || []).map((d) => `${d.layer ? d.layer.slice(0, -1) : "RGB"} (${d.reason})`);
+    const copied = data.length ? `; copied unchanged: ${data.join(", ")}` : "";
+    row(`Part ${part.index}${name}`, `${part.width}×${part.height}, ${part.channels.join(" ")} (${types}); layers: ${groups}${copied}`);
   }
   $("input-space").options[0].textContent = `as detected (${info.colour_space})`;
 }
