@@ -15,6 +15,7 @@ from __future__ import annotations
 __all__ = [
     "InputError",
     "LimitExceeded",
+    "LossRefused",
     "NotExportable",
     "OutputExists",
     "RelightError",
@@ -74,6 +75,14 @@ class UnsupportedInput(InputError):
     """A readable file relight does not relight (no colour channels, deep data, an unknown colour space)."""
 
     kind = "unsupported-image"
+
+
+class LossRefused(RelightError):
+    """The output would lose data (alpha dropped, values clipped, precision or range lost) and nothing
+    allowed it (``--allow-loss``): a failure of this file's pixels, not of the request, so in a batch only
+    its frame fails. Exit code 1."""
+
+    kind = "lossy-output"
 
 
 class LimitExceeded(RelightError):

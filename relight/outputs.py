@@ -13,7 +13,7 @@ format is a conversion, done here and nowhere else:
 What a conversion (or a relit integer file) cannot keep is a *loss*, of one of :data:`LOSS_KINDS`:
 ``alpha`` (dropped), ``channels`` (other channels dropped), ``clip`` (values outside what the type
 holds: HDR values above 1 in an integer file, negatives, NaN), ``quantise`` (more precision than the
-type holds). A loss is refused (:class:`relight.errors.UsageError`, before anything is written) unless
+type holds). A loss is refused (:class:`relight.errors.LossRefused`, before anything is written) unless
 ``allow_loss`` names its kind, and is then reported on one line with the share of pixels it touched.
 """
 
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import UsageError
+from .errors import LossRefused, UsageError
 
 __all__ = ["ENCODED_SPACE", "LOSS_KINDS", "Conversion", "convert", "parse_allow_loss"]
 
@@ -83,7 +83,8 @@ def convert(image, fmt: str, *, tags, spaces, path, allow=(), config=None) -> Co
     ``tags``: each part's colour tag as relit; ``spaces``: each part's colour space (a config name or a
     :class:`relight.metadata.FileSpace`; None for parts nothing was relit in); ``path``: the output, for
     messages; ``allow``: the loss kinds accepted; ``config``: the OCIO config (for encoding).
-    Raises :class:`UsageError` for a loss not allowed or a conversion relight does not make.
+    Raises :class:`LossRefused` for a loss not allowed, :class:`UsageError` for a conversion relight does
+    not make.
     """
     losses: list[tuple[str, str]] = []
     if fmt == image.format_name:
@@ -110,7 +111,7 @@ def _verdict(conversion: Conversion, losses, allow, path) -> Conversion:
     text = "; ".join(what for _, what in losses)
     missing = [k for k in LOSS_KINDS if k in {kind for kind, _ in losses} and k not in allow]
     if missing:
-        raise UsageError(
+        raise LossRefused(
             f"{path}: the output would lose data: {text}; pass --allow-loss {','.join(missing)} to accept it, "
             "or write EXR"
         )

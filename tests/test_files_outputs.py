@@ -71,12 +71,12 @@ def relit_linear(pixels):
 def test_hdr_into_jpeg_is_refused_without_the_flag(hdr, tmp_path, capsys):
     src, _ = hdr
     code, err = apply(capsys, src, "-o", tmp_path / "out.jpg", *LIGHTS)
-    assert code == 2 and len(err) == 1, err
+    assert code == 1 and len(err) == 1, err  # relight.errors.LossRefused: this file fails, not the request
     assert "would lose data: alpha dropped (33.3% of pixels not opaque)" in err[0]
     assert "of pixels clipped to [0, 1]" in err[0] and "quantised to 8 bits" in err[0]
     assert "--allow-loss alpha,clip,quantise" in err[0]
     code, err = apply(capsys, src, "-o", tmp_path / "out.jpg", *LIGHTS, "--allow-loss", "alpha,clip")
-    assert code == 2 and "--allow-loss quantise to accept" in err[0]
+    assert code == 1 and "--allow-loss quantise to accept" in err[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["hdr.exr"]  # nothing written, no temporary
 
 
@@ -102,7 +102,7 @@ def test_hdr_into_png_is_encoded_with_straight_alpha_in_16_bits(hdr, tmp_path, c
     src, pixels = hdr
     out = tmp_path / "out.png"
     code, err = apply(capsys, src, "-o", out, *LIGHTS)
-    assert code == 2 and "alpha" not in err[0] and "--allow-loss clip,quantise" in err[0]
+    assert code == 1 and "alpha" not in err[0] and "--allow-loss clip,quantise" in err[0]
     code, err = apply(capsys, src, "-o", out, *LIGHTS, "--allow-loss", "clip,quantise")
     assert code == 0 and "quantised to 16 bits" in err[0], err
     spec, got = read(out, straight=True)
@@ -121,7 +121,7 @@ def test_an_integer_file_relit_beyond_its_range_is_refused_then_named(tmp_path, 
     pixels[:2] = 1.0  # 25% white
     write(src, pixels, fmt="uint8")
     code, err = apply(capsys, src, "-o", tmp_path / "out.png", *LIGHTS)
-    assert code == 2 and "25% of pixels clipped to [0, 1]" in err[0] and "--allow-loss clip " in err[0]
+    assert code == 1 and "25% of pixels clipped to [0, 1]" in err[0] and "--allow-loss clip " in err[0]
     code, err = apply(capsys, src, "-o", tmp_path / "out.png", *LIGHTS, "--allow-loss", "clip")
     assert code == 0 and "25% of pixels clipped" in err[0]
     dark = tmp_path / "dark.png"
@@ -141,7 +141,7 @@ def test_exr_into_tiff_keeps_every_value_and_names_the_channel_names_tiff_loses(
     with_z = tmp_path / "z.exr"
     write(with_z, np.ones((8, 8, 5), np.float32), names=("R", "G", "B", "A", "Z"))
     code, err = apply(capsys, with_z, "-o", tmp_path / "z.tif", *LIGHTS)
-    assert code == 2 and "names of channels Z lost" in err[0]
+    assert code == 1 and "names of channels Z lost" in err[0]
 
 
 @pytest.mark.parametrize("tiled", [False, True], ids=["streamed", "whole"])
@@ -219,4 +219,23 @@ def test_rgbe_holds_no_negative_values(tmp_path, capsys):
     src = tmp_path / "in.hdr"
     write(src, np.tile(np.array([0.02, 0.05, 0.9], np.float32), (4, 4, 1)), fmt="float", names=("R", "G", "B"))
     code, err = apply(capsys, src, "-o", tmp_path / "out.hdr", "--from", "D65", "--to", "1,0.05,0.05")
-    assert code == 2 and "100% of pixels clipped at 0 (RGBE)" in err[0], err
+    assert code == 1 and "100% of pixels clipped at 0 (RGBE)" in err[0], err
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_lossy_frame_fails_only_itself(tmp_path, capsys, jobs):
+    """Three sRGB PNG frames, the second with whites a yellower light takes above 1: that frame is refused
+    (clip) and named, the other two are written, the summary counts one failure, the exit is 1."""
+    for frame in (1, 2, 3):
+        pixels = np.full((8, 8, 3), 0.4, np.float32)
+        if frame == 2:
+            pixels[:2] = 1.0
+        write(tmp_path / f"shot.{frame:04d}.png", pixels, fmt="uint8")
+    out = tmp_path / "out"
+    code, err = apply(capsys, tmp_path / "shot.####.png", "-o", out / "shot.####.png", *LIGHTS, "--jobs", jobs)
+    assert code == 1, err
+    refused = [line for line in err if "would lose data" in line]
+    assert len(refused) == 1 and "shot.0002.png" in refused[0] and "25% of pixels clipped" in refused[0], err
+    assert "3 frames: 2 done, 1 failed" in err[-1], err
+    assert sorted(p.name for p in out.iterdir() if p.suffix == ".png") == ["shot.0001.png", "shot.0003.png"]
+    assert not [p for p in out.iterdir() if ".tmp" in p.name]

@@ -121,6 +121,7 @@ RELIGHT_ERRORS = (
     "unsupported-format",
     "unreadable-image",
     "unsupported-image",
+    "lossy-output",
     "write-failed",
     "overloaded",
     "timeout",
