@@ -117,7 +117,7 @@ def _edit_header(header: dict, spec, color_interop_id, attributes) -> None:
             header[_EXR_NAMES.get(name, name)] = value
 
 
-def _relight_flat(channels: dict, names: list[str], recipe, where: str) -> None:
+def _relight_flat(channels: dict, names: list[str], recipe, where: str, watch=None) -> None:
     arrays = [channels[n].pixels for n in names]
     if len({a.shape for a in arrays}) != 1:
         raise UnsupportedInput(f"{where}: colour channels {', '.join(names)} are sampled differently")
@@ -126,7 +126,7 @@ def _relight_flat(channels: dict, names: list[str], recipe, where: str) -> None:
     with np.errstate(over="ignore", invalid="ignore"):  # float -> half overflows to Inf, as OpenImageIO's
         for y in range(0, height, step):
             band = np.stack([a[y : y + step] for a in arrays], axis=-1).astype(np.float32)
-            recipe.apply(band, [0, 1, 2])
+            recipe.apply(band, [0, 1, 2], watch)
             for k, a in enumerate(arrays):
                 a[y : y + step] = band[..., k]
 
@@ -135,7 +135,7 @@ def _sample_counts(objs: np.ndarray) -> np.ndarray:
     return np.fromiter((0 if s is None else s.size for s in objs), np.int64, count=objs.size)
 
 
-def _relight_deep(channels: dict, names: list[str], recipe, where: str) -> None:
+def _relight_deep(channels: dict, names: list[str], recipe, where: str, watch=None) -> None:
     """Every sample's colour in one (1, N, 3) array, relit, split back into the pixels' own arrays."""
     if not recipe.any_shape:
         raise UnsupportedInput(f"{where}: deep samples cannot be relit by an image-map light")
@@ -150,7 +150,7 @@ def _relight_deep(channels: dict, names: list[str], recipe, where: str) -> None:
     rgb = np.empty((1, int(counts[0].sum()), 3), np.float32)
     for k, objs in enumerate(pixels):
         rgb[0, :, k] = np.concatenate(objs[filled].tolist())
-    recipe.apply(rgb, [0, 1, 2])
+    recipe.apply(rgb, [0, 1, 2], watch)
     ends = np.cumsum(counts[0][filled])
     cuts = list(map(slice, (ends - counts[0][filled]).tolist(), ends.tolist()))  # each pixel's samples
     with np.errstate(over="ignore", invalid="ignore"):
@@ -163,7 +163,7 @@ def _deep_counts(deep) -> list[int]:
     return [deep.samples(p) for p in range(deep.pixels)]
 
 
-def _relight_deep_data(deep, idx: list[int], recipe, where: str) -> None:
+def _relight_deep_data(deep, idx: list[int], recipe, where: str, watch=None) -> None:
     """The samples of channels ``idx`` of an OpenImageIO ``DeepData``, relit in one (1, N, 3) array.
 
     OpenImageIO's Python ``DeepData`` reads and writes one sample at a time; the values go through
@@ -179,7 +179,7 @@ def _relight_deep_data(deep, idx: list[int], recipe, where: str) -> None:
         get = deep.deep_value
         samples = (get(p, c, s) for p, n in enumerate(counts) for s in range(n))
         rgb[0, :, k] = np.fromiter(samples, np.float32, count=total)
-    recipe.apply(rgb, [0, 1, 2])
+    recipe.apply(rgb, [0, 1, 2], watch)
     for k, c in enumerate(idx):
         relit = rgb[0, :, k]
         put, values = deep.set_deep_value, (v for at in range(0, total, 65536) for v in relit[at : at + 65536].tolist())
@@ -188,8 +188,17 @@ def _relight_deep_data(deep, idx: list[int], recipe, where: str) -> None:
                 put(p, c, s, next(values))
 
 
-def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite, tags, attributes) -> None:
+def _watch(spec, idx, watch):
+    """``watch`` for a colour triple with a half channel (the only type relit values can overflow), else None."""
+    formats = channel_formats(spec)
+    return watch if any(formats[i] == "half" for i in idx) else None
+
+
+def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite, tags, attributes, allow):
     """A file of deep parts only, through OpenImageIO's deep API (compact, each channel in its type)."""
+    from .outputs import Overflow, verdict
+
+    watch = Overflow()
     from .io import Part, _commit, _oiio_error, _open, _output_spec, _writer
 
     inp = _open(src)
@@ -202,10 +211,11 @@ def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite,
             if job is not None:
                 recipe, groups = job
                 for idx in groups:
-                    _relight_deep_data(deep, list(idx), recipe, f"{src} (part {k})")
+                    _relight_deep_data(deep, list(idx), recipe, f"{src} (part {k})", _watch(specs[k], idx, watch))
             datas.append(deep)
     finally:
         inp.close()
+    note = verdict(watch.losses(), allow, path)  # refused before anything is written
     out_specs = [_output_spec(Part(s, None), tag, attributes) for s, tag in zip(specs, tags, strict=True)]
 
     def write(tmp: Path) -> None:
@@ -225,6 +235,7 @@ def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite,
             out.close()
 
     _commit(path, overwrite, write, expected=src.stat().st_size)
+    return note
 
 
 def relight_file(
@@ -236,7 +247,8 @@ def relight_file(
     overwrite: bool = False,
     tags: list | None = None,
     attributes: dict | None = None,
-) -> None:
+    allow=(),
+) -> str | None:
     """Relight the EXR ``src`` into ``dst``, atomically: through OpenImageIO's deep API when every part
     is deep, else through the OpenEXR bindings.
 
@@ -245,17 +257,20 @@ def relight_file(
     triples it relights, as in the spec) or None for a part copied as it is. ``tags`` are the parts'
     colour tags and ``attributes`` the extra attributes, as :func:`relight.io.write_image` takes them.
     Only for files :func:`handles` accepts. Raises what :func:`relight.io.write_image` raises for
-    ``dst``, :class:`~relight.errors.InputError` for a ``src`` the bindings cannot read.
+    ``dst``, :class:`~relight.errors.InputError` for a ``src`` the bindings cannot read. Half colour relit
+    past 65504 is a loss (:mod:`relight.outputs`): refused unless ``allow`` has ``overflow``; returns the
+    note naming it, or None.
     """
     from .io import _commit, _exists
+    from .outputs import Overflow, verdict
 
     src, path = Path(src), Path(dst)
     if os.path.lexists(path) and not overwrite:
         raise _exists(path, src)
     tags = [None] * len(specs) if tags is None else tags
     if all(spec.deep for spec in specs):
-        return _relight_all_deep(src, path, specs, work, overwrite, tags, attributes)
-    exr = _read_bindings(src)
+        return _relight_all_deep(src, path, specs, work, overwrite, tags, attributes, allow)
+    exr, watch = _read_bindings(src), Overflow()
     if len(exr.parts) != len(specs):
         raise InputError(f"{src}: the OpenEXR library reads {len(exr.parts)} parts, OpenImageIO {len(specs)}")
     for k, (part, spec, job, tag) in enumerate(zip(exr.parts, specs, work, tags, strict=True)):
@@ -263,8 +278,10 @@ def relight_file(
             recipe, groups = job
             relight = _relight_deep if spec.deep else _relight_flat
             for idx in groups:
-                relight(part.channels, [spec.channelnames[i] for i in idx], recipe, f"{src} (part {k})")
+                names = [spec.channelnames[i] for i in idx]
+                relight(part.channels, names, recipe, f"{src} (part {k})", _watch(spec, idx, watch))
         _edit_header(part.header, spec, tag, attributes)
+    note = verdict(watch.losses(), allow, path)  # refused before anything is written
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as stream:
@@ -276,3 +293,4 @@ def relight_file(
                 raise WriteError(f"{path}: the OpenEXR library cannot write it: {safe_text(exc, limit=300)}") from None
 
     _commit(path, overwrite, write, expected=src.stat().st_size)
+    return note

@@ -681,6 +681,7 @@ def stream_image(
     color_interop_id: str | None = None,
     attributes: dict | None = None,
     rows: int | None = None,
+    finish=None,
 ) -> None:
     """Read ``src`` a band of scanlines at a time, call ``band_fn(pixels)`` on each (rows, W, C) float32
     band to change it in place, and write it to ``dst`` with :func:`write_image`'s metadata rules and
@@ -688,7 +689,9 @@ def stream_image(
 
     Half and float survive float32 exactly, so untouched channels are copied bit for bit. One band is
     decoded and relit while the one before is encoded and written (OpenImageIO lets go of the GIL), and
-    only two bands are held, never the image. ``rows`` defaults to :func:`_band_rows`.
+    only two bands are held, never the image. ``rows`` defaults to :func:`_band_rows`. ``finish()``, when
+    given, is called once every band is written and before the file is committed: what it raises leaves
+    nothing behind (the output policy's verdict on what the bands lost).
 
     Raises what :func:`read_image` (for ``src``) and :func:`write_image` (for ``dst``) raise.
     """
@@ -709,6 +712,8 @@ def stream_image(
                 _stream_bands(inp, out, spec, step, band_fn, src, path)
                 if not out.close():
                     raise WriteError(f"{path}: cannot finish the file: {_oiio_error(out)}")
+                if finish is not None:
+                    finish()
             finally:
                 out.close()
 

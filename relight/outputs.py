@@ -12,9 +12,13 @@ format is a conversion, done here and nowhere else:
 
 What a conversion (or a relit integer file) cannot keep is a *loss*, of one of :data:`LOSS_KINDS`:
 ``alpha`` (dropped), ``channels`` (other channels dropped), ``clip`` (values outside what the type
-holds: HDR values above 1 in an integer file, negatives, NaN), ``quantise`` (more precision than the
-type holds). A loss is refused (:class:`relight.errors.LossRefused`, before anything is written) unless
-``allow_loss`` names its kind, and is then reported on one line with the share of pixels it touched.
+holds: HDR values above 1 in an integer file, negatives, NaN), ``overflow`` (finite values beyond half's
+largest, 65504, which a half channel stores as Inf; values that were Inf or NaN already are no loss),
+``quantise`` (more precision than the type holds). A loss is refused (:class:`relight.errors.LossRefused`,
+before anything is committed) unless ``allow_loss`` names its kind, and is then reported on one line with
+the share of pixels it touched.
+Files relit without :func:`convert` (streamed band by band, or through :mod:`relight.exr`) count their
+half overflow with an :class:`Overflow` as they go and ask :func:`verdict` before they are committed.
 """
 
 from __future__ import annotations
@@ -26,9 +30,10 @@ import numpy as np
 
 from .errors import LossRefused, UsageError
 
-__all__ = ["ENCODED_SPACE", "LOSS_KINDS", "Conversion", "convert", "parse_allow_loss"]
+__all__ = ["ENCODED_SPACE", "LOSS_KINDS", "Conversion", "Overflow", "convert", "parse_allow_loss", "verdict"]
 
-LOSS_KINDS = ("alpha", "channels", "clip", "quantise")
+LOSS_KINDS = ("alpha", "channels", "clip", "overflow", "quantise")
+HALF_INF = 65520.0  # the smallest float32 a half rounds to Inf (half's largest finite value is 65504)
 ENCODED_SPACE = "srgb_tx"  # the studio config's sRGB - Texture: the sRGB curve over Rec.709 primaries
 _LOSSLESS = ("openexr", "tiff")
 _ENCODED = {"png": (4, ("uint8", "uint16")), "jpeg": (3, ("uint8",))}  # channels held, integer types
@@ -77,6 +82,48 @@ def _quantised(values: np.ndarray, scale: int) -> np.ndarray:
         return (np.abs(steps - np.round(steps)) > 1e-3).any(axis=-1)
 
 
+class Overflow:
+    """Counts relit pixels (..., 3) that a half channel cannot hold: a finite value of magnitude
+    :data:`HALF_INF` or more, which becomes Inf. Called on each relit band; :meth:`losses` says it."""
+
+    def __init__(self):
+        self.pixels = 0
+        self.total = 0
+
+    def __call__(self, rgb: np.ndarray) -> None:
+        self.total += rgb.size // max(1, rgb.shape[-1])
+        # two reductions rule out almost every band; NaN fails both comparisons and looks closer
+        if -HALF_INF < float(rgb.min()) and float(rgb.max()) < HALF_INF:
+            return
+        self.pixels += int(np.count_nonzero(_overflowing(rgb)))
+
+    def losses(self) -> list:
+        if not self.pixels:
+            return []
+        share = f"{100.0 * self.pixels / self.total:.3g}%"
+        return [("overflow", f"{share} of pixels above half's largest value 65504, written as Inf")]
+
+
+def _overflowing(values: np.ndarray) -> np.ndarray:
+    """Pixels (...) with a finite value a half cannot hold (Inf and NaN as they were are no loss)."""
+    with np.errstate(invalid="ignore"):
+        return ((np.abs(values) >= HALF_INF) & np.isfinite(values)).any(axis=-1)
+
+
+def _half_overflow(pixels: np.ndarray, formats) -> list:
+    """The overflow of a whole part whose channels of type ``formats`` are written from ``pixels``."""
+    idx = [i for i, f in enumerate(formats) if f == "half"]
+    if not idx or pixels.dtype.kind != "f":
+        return []
+    watch = Overflow()
+    for i in idx:  # one channel at a time: a view, no copy of the part
+        watch(pixels[..., i : i + 1])
+    watch.total = pixels.shape[0] * pixels.shape[1]
+    if watch.pixels:  # a pixel counts once, however many of its channels overflow
+        watch.pixels = int(np.count_nonzero(_overflowing(pixels[..., idx])))
+    return watch.losses()
+
+
 def convert(image, fmt: str, *, tags, spaces, path, allow=(), config=None) -> Conversion:
     """``image`` (relit, in its input spaces) made ready for a ``fmt`` file (OpenImageIO's format name).
 
@@ -89,7 +136,7 @@ def convert(image, fmt: str, *, tags, spaces, path, allow=(), config=None) -> Co
     losses: list[tuple[str, str]] = []
     if fmt == image.format_name:
         for part in image.parts:
-            losses += _integer_clipping(part, part.formats)
+            losses += _integer_clipping(part, part.formats) + _half_overflow(part.pixels, part.formats)
             if fmt == "hdr":  # RGBE holds no negative or non-finite values
                 mask = _out_of_range(np.minimum(part.pixels, 1.0), 0.0)
                 losses += [("clip", f"{_share(mask)} of pixels clipped at 0 (RGBE)")] if mask.any() else []
@@ -105,17 +152,23 @@ def convert(image, fmt: str, *, tags, spaces, path, allow=(), config=None) -> Co
     )
 
 
-def _verdict(conversion: Conversion, losses, allow, path) -> Conversion:
+def verdict(losses, allow, path) -> str | None:
+    """None when nothing is lost; the note naming the losses when ``allow`` has each kind; else a
+    :class:`LossRefused` naming them and the ``--allow-loss`` that would accept them."""
     if not losses:
-        return conversion
+        return None
     text = "; ".join(what for _, what in losses)
     missing = [k for k in LOSS_KINDS if k in {kind for kind, _ in losses} and k not in allow]
     if missing:
+        other = "" if missing == ["overflow"] else ", or write EXR"  # EXR's half is the input's own type
         raise LossRefused(
-            f"{path}: the output would lose data: {text}; pass --allow-loss {','.join(missing)} to accept it, "
-            "or write EXR"
+            f"{path}: the output would lose data: {text}; pass --allow-loss {','.join(missing)} to accept it{other}"
         )
-    conversion.note = f"{path}: lossy output (--allow-loss): {text}"
+    return f"{path}: lossy output (--allow-loss): {text}"
+
+
+def _verdict(conversion: Conversion, losses, allow, path) -> Conversion:
+    conversion.note = verdict(losses, allow, path)
     return conversion
 
 
@@ -156,6 +209,7 @@ def _to_lossless(part, fmt: str, path, losses: list):
     if fmt == "tiff" and tuple(spec.channelnames) != ("R", "G", "B", "A")[: spec.nchannels]:
         lost = [n for i, n in enumerate(spec.channelnames) if i >= 4 or n != "RGBA"[i]]
         losses.append(("channels", f"names of channels {', '.join(lost)} lost (TIFF names only R, G, B, A)"))
+    losses += _half_overflow(pixels, formats)
     spec.channelformats = tuple(formats)
     if len(set(formats)) == 1:
         spec.channelformats = ()

@@ -66,20 +66,22 @@ class Recipe:
     any_shape: bool = True  # no image-map light: the same for every image size
     notes: tuple[str, ...] = ()  # what one file's output lost, when --allow-loss let it (relight_file's copy)
 
-    def apply(self, pixels, channels) -> None:
-        """Relight ``pixels[..., channels]`` of an (H, W, C) part in place; NaN and Inf as the module says."""
+    def apply(self, pixels, channels, watch=None) -> None:
+        """Relight ``pixels[..., channels]`` of an (H, W, C) part in place; NaN and Inf as the module says.
+        ``watch`` (e.g. a :class:`relight.outputs.Overflow`) is shown the relit colour."""
         if self.matrix is not None:
-            apply_to_channels(pixels, channels, self.matrix)
+            apply_to_channels(pixels, channels, self.matrix, watch=watch)
         else:
-            _per_pixel(pixels, list(channels), self.plan.apply)
+            _per_pixel(pixels, list(channels), self.plan.apply, watch)
 
     def portable(self) -> Recipe | None:
         """A copy that can go to another process, or None."""
         return dataclasses.replace(self, plan=None) if self.matrix is not None else None
 
 
-def apply_to_channels(image, channels, m, *, rows: int = 4):
-    """``m @ image[..., channels]`` in place for an (H, W, C) array, non-finite values kept (module docstring).
+def apply_to_channels(image, channels, m, *, rows: int = 4, watch=None):
+    """``m @ image[..., channels]`` in place for an (H, W, C) array, non-finite values kept (module docstring);
+    ``watch(rgb)``, when given, sees each band's relit colour (an (rows, W, 3) copy).
 
     A band of rows at a time (a copy of one band's colour at most), with numpy rather than numba, whose
     0.3 s start is more than a whole 4K frame takes here (benchmarks/bench_files.py). A band whose sum is
@@ -104,6 +106,8 @@ def apply_to_channels(image, channels, m, *, rows: int = 4):
                     np.matmul(rgb, mt, out=rgb)
             else:
                 _keeping_non_finite(rgb, gains if diagonal else mt, diagonal)
+            if watch is not None:
+                watch(rgb)
             band[..., idx] = rgb
     return image
 
@@ -124,7 +128,7 @@ def _keeping_non_finite(rgb, m, diagonal: bool) -> None:
     np.copyto(rgb, before, where=keep)
 
 
-def _per_pixel(pixels, idx: list[int], relight) -> None:
+def _per_pixel(pixels, idx: list[int], relight, watch=None) -> None:
     """``pixels[..., idx] = relight(pixels[..., idx])``, pixels with a non-finite colour channel kept."""
     import numpy as np
 
@@ -134,6 +138,8 @@ def _per_pixel(pixels, idx: list[int], relight) -> None:
         relit = np.asarray(relight(rgb), dtype=pixels.dtype)
         bad = ~np.isfinite(rgb).all(axis=-1)
     relit[bad] = rgb[bad]
+    if watch is not None:
+        watch(relit)
     pixels[..., idx] = relit
 
 
@@ -315,8 +321,10 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
     """
     from . import exr
     from .io import output_format, read_header, read_image, stream_image, streamable, write_image
-    from .outputs import convert
+    from .metadata import channel_formats
+    from .outputs import Overflow, convert, verdict
 
+    allow = getattr(planner.settings, "allow_loss", ())
     output = _checked_output(task, overwrite)
     format_name, specs = read_header(task.source)
     out_format = output_format(task.output)  # a WriteError naming the extension, once the input is readable
@@ -335,17 +343,25 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
             work.append(groups or None)
         first = next(job[0] for job in work if job)
         tags = [job[0].interop if job else None for job in work]
-        exr.relight_file(task.source, output, specs, work, overwrite=overwrite, tags=tags, attributes=first.attributes)
-        return first
+        note = exr.relight_file(
+            task.source, output, specs, work, overwrite=overwrite, tags=tags, attributes=first.attributes, allow=allow
+        )
+        return dataclasses.replace(first, notes=(note,)) if note else first
     if streamable(format_name, specs) and out_format == format_name:
         space, reason = planner.space_of(specs[0], format_name, task.source)
         recipe = planner.recipe(space, reason, (specs[0].height, specs[0].width), task.source)
         if recipe.matrix is not None:
             groups = [layer.channels for layer in decided[0] if layer.relit]
+            formats = channel_formats(specs[0])
+            watch = Overflow() if any(formats[i] == "half" for idx in groups for i in idx) else None
+            notes = []
 
             def relight_band(band):
                 for idx in groups:
-                    recipe.apply(band, idx)
+                    recipe.apply(band, idx, watch)
+
+            def before_commit():  # the whole file is counted: refused now, nothing is left behind
+                notes.append(verdict(watch.losses() if watch else [], allow, task.output))
 
             stream_image(  # the link's target: stream_image writes to the path it is given
                 task.source,
@@ -354,8 +370,9 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
                 overwrite=overwrite,
                 color_interop_id=recipe.interop,
                 attributes=recipe.attributes,
+                finish=before_commit,
             )
-            return recipe
+            return dataclasses.replace(recipe, notes=tuple(notes)) if notes[0] else recipe
     image = read_image(task.source, require_colour=False)
     first, tags, spaces = None, [], []
     for part in image.parts:
@@ -371,8 +388,6 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
             recipe.apply(part.pixels, idx)
         tags.append(recipe.interop)
         spaces.append(space)
-    settings = planner.settings
-    allow = getattr(settings, "allow_loss", ())
     done = convert(image, out_format, tags=tags, spaces=spaces, path=task.output, allow=allow, config=planner.config)
     # write_image writes through a link itself, with the writer the link's own name asks for
     write_image(task.output, done.image, overwrite=overwrite, color_interop_id=done.tags, attributes=first.attributes)

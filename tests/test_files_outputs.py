@@ -239,3 +239,53 @@ def test_a_lossy_frame_fails_only_itself(tmp_path, capsys, jobs):
     assert "3 frames: 2 done, 1 failed" in err[-1], err
     assert sorted(p.name for p in out.iterdir() if p.suffix == ".png") == ["shot.0001.png", "shot.0003.png"]
     assert not [p for p in out.iterdir() if ".tmp" in p.name]
+
+
+def _half_file(path, layout, pixels):
+    """A half RGB EXR of ``pixels``: scanline (streamed), tiled (read whole) or with a uint32 id channel
+    above 2**24 (through the OpenEXR bindings)."""
+    if layout == "ids":
+        import OpenEXR
+
+        channels = {c: pixels[..., k].astype(np.float16) for k, c in enumerate("RGB")}
+        channels["id"] = np.full(pixels.shape[:2], 2**31 + 7, np.uint32)
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION}, channels).write(str(path))
+    else:
+        write(path, pixels, names=("R", "G", "B"), tiled=layout == "tiled")
+
+
+@pytest.mark.parametrize("layout", ["streamed", "tiled", "ids"])
+def test_half_values_relit_past_65504_are_an_overflow(tmp_path, capsys, layout):
+    """60000 in a half file is exact; a red gain of 1.2 makes it 72000, which half stores as Inf: refused
+    (nothing written), then with --allow-loss overflow written as Inf and named with its share. 40000
+    becomes 48000 (no loss); Inf and NaN in the input stay as they were and count for nothing."""
+    pixels = np.full((8, 8, 3), 0.5, np.float32)
+    pixels[0, :2, 0] = 60000.0  # 2 of 64 pixels overflow: 3.12%
+    pixels[1, 0, 0] = 40000.0
+    pixels[2, 0, :] = (np.inf, np.nan, -np.inf)
+    src, out = tmp_path / "in.exr", tmp_path / "out.exr"
+    _half_file(src, layout, pixels)
+    gain = ["--from", "1,1,1", "--to", "1.2,1,1", "--method", "classical", "--space", "lin_rec709"]
+    code, err = apply(capsys, src, "-o", out, *gain)
+    assert code == 1 and len(err) == 1, err
+    assert "3.12% of pixels above half's largest value 65504, written as Inf" in err[0], err
+    assert "--allow-loss overflow to accept it" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.exr"]  # nothing written, no temporary
+
+    code, err = apply(capsys, src, "-o", out, *gain, "--allow-loss", "overflow")
+    assert code == 0 and len(err) == 1 and "lossy output (--allow-loss): 3.12% of pixels above" in err[0], err
+    _, got = read(out)
+    assert np.isposinf(got[0, :2, 0]).all() and got[1, 0, 0] == 48000.0
+    assert np.isposinf(got[2, 0, 0]) and np.isnan(got[2, 0, 1]) and np.isneginf(got[2, 0, 2])
+    np.testing.assert_allclose(got[3:, :, 0], 0.6, rtol=1e-3)
+
+
+@pytest.mark.parametrize("layout", ["streamed", "tiled"])
+def test_non_finite_inputs_are_no_overflow(tmp_path, capsys, layout):
+    """A half file holding Inf and NaN and values up to 65504, relit by gains below 1: nothing is lost."""
+    pixels = np.full((8, 8, 3), 65504.0, np.float32)
+    pixels[0, 0, :] = (np.inf, np.nan, -np.inf)
+    src = tmp_path / "in.exr"
+    _half_file(src, layout, pixels)
+    gain = ["--from", "1,1,1", "--to", "0.9,1,0.8", "--method", "classical", "--space", "lin_rec709"]
+    assert apply(capsys, src, "-o", tmp_path / "out.exr", *gain) == (0, [])

@@ -95,8 +95,9 @@ def _apply(sub) -> None:
         "--allow-loss",
         action="append",
         metavar="KINDS",
-        help="accept an output that loses data, and report it: alpha, channels, clip, quantise, or all "
-        "(comma-separated); without it such an output (HDR into PNG/JPEG, ...) is refused",
+        help="accept an output that loses data, and report it: alpha, channels, clip, overflow (half values "
+        "past 65504), quantise, or all (comma-separated); without it such an output (HDR into PNG/JPEG, ...) "
+        "is refused",
     )
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--skip-existing", action="store_true", help="leave frames whose output exists (counted skipped)")
