@@ -26,7 +26,7 @@ environment may forbid writing bytecode). Peak memory is each child's resident h
 time %M), against the decoded image (3840*2160*3 float32). The load average is printed before and after:
 compare only runs made on a quiet machine. With --phases, a child also times the steps of the
 whole-image path (files that cannot be streamed: tiled, multi-part) in a fresh process; with
---streaming, one process times relight.io.stream_image's band sizes and pipelining against a serial loop;
+--streaming, one process times relight.stream.stream_image's band sizes and pipelining against a serial loop;
 with --deep, relight apply relights a 1920x1080 deep file (about 3.1 million samples).
 """
 
@@ -210,11 +210,12 @@ def median(xs):
 
 
 def streaming_study(paths: dict, folder: Path, m, repeats: int) -> None:
-    """In one process (imports and plan paid once, no fsync): relight.io.stream_image's band size and its
+    """In one process (imports and plan paid once, no fsync): relight.stream.stream_image's band size and its
     pipelining (one band decoded and relit while the one before is encoded) against a serial loop."""
     import OpenImageIO as oiio
 
-    from relight import io as rio
+    from relight import commit as rcommit
+    from relight import stream as rstream
     from relight.operators import apply_matrix_to_channels
 
     def relight(band):
@@ -236,8 +237,8 @@ def streaming_study(paths: dict, folder: Path, m, repeats: int) -> None:
     variants = {
         "serial, 64 rows": lambda s, d: serial(s, d, 64),
         "serial, 256 rows": lambda s, d: serial(s, d, 256),
-        "stream_image, 64 rows": lambda s, d: rio.stream_image(s, d, relight, overwrite=True, rows=64),
-        "stream_image, 256 rows": lambda s, d: rio.stream_image(s, d, relight, overwrite=True, rows=256),
+        "stream_image, 64 rows": lambda s, d: rstream.stream_image(s, d, relight, overwrite=True, rows=64),
+        "stream_image, 256 rows": lambda s, d: rstream.stream_image(s, d, relight, overwrite=True, rows=256),
     }
     os.environ["RELIGHT_NO_FSYNC"] = "1"
     print()
@@ -268,7 +269,7 @@ def streaming_study(paths: dict, folder: Path, m, repeats: int) -> None:
             serial(src, out, 64)  # dirty in the page cache, as a write leaves it
             for k, (target, directory) in enumerate(((out, False), (folder, True))):
                 t = time.perf_counter()
-                rio._fsync(target, directory=directory)
+                rcommit._fsync(target, directory=directory)
                 costs[k].append(time.perf_counter() - t)
             out.unlink()
         print(f"| {frame} | {median(costs[0]):.3f} | {median(costs[1]):.3f} |")

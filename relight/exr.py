@@ -18,9 +18,9 @@ the colour-space and ``relight:*`` attributes changed by exactly the rule of
 :func:`relight.io.write_image` (the same function decides). The bindings hold no MIP levels, so a
 MIP-mapped file is left to :mod:`relight.io` (:func:`handles` says no).
 
-The output is written inside :func:`relight.io._commit` (temporary file, fsync, rename): the bindings
+The output is written inside :func:`relight.commit.commit` (temporary file, fsync, rename): the bindings
 write through a Python file object, so a full disk is the ``OSError`` of that write (``No space left on
-device``), at once; OpenImageIO's deep writer fails at once too, and ``_commit`` names the reason.
+device``), at once; OpenImageIO's deep writer fails at once too, and ``commit`` names the reason.
 """
 
 from __future__ import annotations
@@ -199,7 +199,8 @@ def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite,
     from .outputs import Overflow, verdict
 
     watch = Overflow()
-    from .io import Part, _commit, _oiio_error, _open, _output_spec, _writer
+    from .commit import commit
+    from .io import Part, _oiio_error, _open, _output_spec, _writer
 
     inp = _open(src)
     try:
@@ -234,7 +235,7 @@ def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite,
         finally:
             out.close()
 
-    _commit(path, overwrite, write, expected=src.stat().st_size)
+    commit(path, overwrite, write, expected=src.stat().st_size)
     return note
 
 
@@ -261,12 +262,12 @@ def relight_file(
     past 65504 is a loss (:mod:`relight.outputs`): refused unless ``allow`` has ``overflow``; returns the
     note naming it, or None.
     """
-    from .io import _commit, _exists
+    from .commit import commit, exists_error
     from .outputs import Overflow, verdict
 
     src, path = Path(src), Path(dst)
     if os.path.lexists(path) and not overwrite:
-        raise _exists(path, src)
+        raise exists_error(path, src)
     tags = [None] * len(specs) if tags is None else tags
     if all(spec.deep for spec in specs):
         return _relight_all_deep(src, path, specs, work, overwrite, tags, attributes, allow)
@@ -288,9 +289,9 @@ def relight_file(
             try:
                 exr.write(stream)
             except OSError:
-                raise  # the system's reason (No space left on device, ...): _commit names the output
+                raise  # the system's reason (No space left on device, ...): commit names the output
             except (RuntimeError, ValueError, TypeError) as exc:
                 raise WriteError(f"{path}: the OpenEXR library cannot write it: {safe_text(exc, limit=300)}") from None
 
-    _commit(path, overwrite, write, expected=src.stat().st_size)
+    commit(path, overwrite, write, expected=src.stat().st_size)
     return note

@@ -20,9 +20,9 @@ image, so one in the input is dropped (its ``thumbnail_*`` attributes with it).
 Alpha is read as the file stores it: straight for PNG and unassociated TIFF (OpenImageIO would
 premultiply it on reading), premultiplied for EXR; and written back so.
 
-Writes are atomic: a temporary file in the target folder, fsync, then a rename; a symbolic link is
-written through (its target replaced, the link kept). OpenImageIO's messages name the output, never
-the hidden temporary file.
+Writes are atomic (:mod:`relight.commit`: a temporary file in the target folder, fsync, then a rename; a
+symbolic link is written through). OpenImageIO's messages name the output, never the hidden temporary
+file. A single-part scanline EXR is relit band by band by :mod:`relight.stream`.
 
 Errors are typed (:mod:`relight.errors`) and name the file: :class:`ImageError` (the same class as
 :class:`~relight.errors.InputError`) for a file that cannot be read, :class:`~relight.errors.UnsupportedInput`
@@ -36,20 +36,15 @@ the text a damaged file holds go through :func:`relight.errors.safe_text`: no fu
 from __future__ import annotations
 
 import contextlib
-import errno
 import os
-import re
-import secrets
-import stat
-import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
 
-from .errors import InputError, OutputExists, RelightError, UnsupportedInput, WriteError, safe_text
+from .commit import commit, exists_error, file_size, hide_temporaries, same_file, through_links
+from .errors import InputError, OutputExists, UnsupportedInput, WriteError, safe_text
 from .metadata import INT32_TYPES as _INT32_TYPES
 from .metadata import channel_formats as _channel_formats
 from .metadata import colour_channel_groups, detected_space
@@ -70,8 +65,6 @@ __all__ = [
     "read_image",
     "read_layout",
     "same_file",
-    "stream_image",
-    "streamable",
     "through_links",
     "write_image",
 ]
@@ -87,7 +80,6 @@ _TEXT_ATTRIBUTES = ("colorInteropID", "oiio:ColorSpace")
 # would otherwise premultiply on reading, and a relight of premultiplied encoded values is not one of
 # straight ones (README, Alpha). EXR colour is premultiplied by definition and is read as it is.
 _READ_HINTS = {"oiio:UnassociatedAlpha": 1}
-_TEMPORARY = re.compile(r"(?P<folder>[^\s\"']*/)?\.(?P<stem>[^/\s\"']+)\.[0-9a-f]{8}\.tmp(?P<suffix>\.[^./\s\"']*)?")
 
 
 @dataclass
@@ -149,8 +141,7 @@ def _oiio_error(source=None) -> str:
         message = exc.object
     except Exception as exc:  # never let the error report itself fail
         message = f"(OpenImageIO's message cannot be read: {type(exc).__name__})"
-    # A write goes to a hidden temporary file (_commit); the user knows the output's name, not that one.
-    message = _TEMPORARY.sub(lambda m: f"{m['folder'] or ''}{m['stem']}{m['suffix'] or ''}", safe_text(message))
+    message = hide_temporaries(safe_text(message))  # a write goes to a hidden temporary file (relight.commit)
     return safe_text(message, limit=500) or "unknown OpenImageIO error"
 
 
@@ -273,29 +264,6 @@ def _output_spec(part: Part, color_interop_id: str | None, attributes: dict | No
     return spec
 
 
-def _exists(path: Path, source=None) -> OutputExists:
-    if source is not None and same_file(source, path):
-        return OutputExists(
-            f"{path}: the output is the input; pass overwrite=True (--overwrite) to relight it in place"
-        )
-    return OutputExists(f"{path}: already exists; pass overwrite=True (--overwrite) to replace it")
-
-
-def same_file(a, b) -> bool:
-    """Whether two paths name one file (through links too); False when either is missing."""
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return False
-
-
-def through_links(path) -> Path:
-    """The file a write to ``path`` replaces: ``path``, or the target of the symbolic link(s) it is, so that
-    the link stays a link and its target gets the new file (renamed into place beside the target)."""
-    path = Path(path)
-    return Path(os.path.realpath(path)) if path.is_symlink() else path
-
-
 def _writer(path: Path) -> oiio.ImageOutput:
     """OpenImageIO's writer for ``path``'s file type, or a :class:`WriteError`."""
     out = oiio.ImageOutput.create(str(path))
@@ -360,28 +328,6 @@ def _write_pixels(out: oiio.ImageOutput, spec: oiio.ImageSpec, pixels: np.ndarra
     return True
 
 
-def _fsync(path: Path, *, directory: bool = False) -> None:
-    fd = os.open(path, os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0))
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _link_new(tmp: Path, path: Path) -> None:
-    """Rename ``tmp`` to ``path`` unless ``path`` exists, even if it appeared meanwhile."""
-    try:
-        os.link(tmp, path)  # atomic, and refuses an existing path
-    except FileExistsError:
-        raise _exists(path) from None
-    except OSError:  # no hard links on this file system: check, then rename
-        if path.exists():
-            raise _exists(path) from None
-        os.replace(tmp, path)
-    else:
-        tmp.unlink()
-
-
 def write_image(
     path: str | os.PathLike,
     image: Image,
@@ -424,7 +370,7 @@ def write_image(
     """
     path = Path(path)
     if os.path.lexists(path) and not overwrite:
-        raise _exists(path, image.path)
+        raise exists_error(path, image.path)
     if not image.parts:
         raise WriteError(f"{path}: nothing to write (no parts)")
     probe = _writer(path)
@@ -447,154 +393,8 @@ def write_image(
     for part, spec in zip(image.parts, specs, strict=True):
         if part.subimage in mipmapped and not spec.getattribute("textureformat"):
             spec.attribute("textureformat", "Plain Texture")  # OIIO's EXR writer adds MIP levels only then
-    expected = max(0, _size(Path(image.path)))  # the input's size: what the output is expected to take
-    _commit(through_links(path), overwrite, lambda tmp: _write_file(tmp, path, image, specs), expected=expected)
-
-
-def _commit(path: Path, overwrite: bool, write, *, expected: int | None = None, stall: float | None = None) -> None:
-    """Call ``write(tmp)`` for a temporary file beside ``path``, sync it, then rename it to ``path``.
-
-    Same folder, so the rename is atomic; same extension, for tools that look at it. Any error, the
-    caller's included, removes the temporary file and leaves ``path`` as it was.
-
-    A write that cannot complete fails within seconds with the system's reason: ``expected`` (bytes,
-    e.g. the input's size) is checked against the free space first; ``write`` runs on a thread of its own
-    and is given up (:class:`WriteError`) when the temporary file has not grown for ``stall`` seconds
-    (:data:`WRITE_STALL_S`); a writer's failure on a full file system is reported as "No space left on
-    device" (OpenImageIO says only "File output failed").
-    """
-    tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
-    try:
-        _check_room(path, expected)
-        _commit_steps(path, tmp, overwrite, write, WRITE_STALL_S if stall is None else stall)
-    except BaseException:
-        with contextlib.suppress(OSError):  # a name too long to create cannot be removed either: keep the error
-            tmp.unlink(missing_ok=True)
-        raise
-
-
-WRITE_STALL_S = 60.0  # seconds without the temporary file growing before a write is given up
-_ROOM = 1 << 20  # bytes a file system must still have for a failed write not to be "no space left"
-
-
-def durable() -> bool:
-    """Whether outputs are fsynced before their rename (and their folder after): yes unless the
-    environment has ``RELIGHT_NO_FSYNC=1`` (``relight apply --no-fsync``, for scratch outputs)."""
-    return os.environ.get("RELIGHT_NO_FSYNC", "") != "1"
-
-
-def _check_room(path: Path, expected: int | None) -> None:
-    """A :class:`WriteError` now, rather than a failed write later, when ``path``'s file system has less
-    free space than ``expected``."""
-    if not expected:
-        return
-    try:
-        st = os.statvfs(path.parent)
-    except OSError:
-        return  # the write itself will say what is wrong with the folder
-    free = st.f_bavail * st.f_frsize
-    if free < expected:
-        raise WriteError(
-            f"{path}: {os.strerror(errno.ENOSPC)}: {free / 2**20:.1f} MiB free, about {expected / 2**20:.1f} MiB needed"
-        )
-
-
-def _full(tmp: Path) -> OSError | None:
-    """The system's error when ``tmp``'s file system (or the user's quota) has no room left, else None:
-    a writer that only says its write failed is asked no more than this."""
-    try:
-        fd = os.open(tmp, os.O_WRONLY)
-    except OSError:
-        return None
-    try:
-        os.posix_fallocate(fd, os.fstat(fd).st_size, _ROOM)
-    except OSError as exc:
-        return exc if exc.errno in (errno.ENOSPC, errno.EDQUOT) else None
-    finally:
-        os.close(fd)
-    return None
-
-
-def _size(path: Path) -> int:
-    try:
-        return path.stat().st_size
-    except OSError:
-        return -1
-
-
-def _bounded(path: Path, tmp: Path, write, stall: float) -> None:
-    """``write(tmp)`` on a thread of its own, given up when ``tmp`` has not grown for ``stall`` seconds.
-
-    A writer that hangs (OpenImageIO 3.2's tiled ``write_image`` on a full disk waits forever) is left
-    behind on its daemon thread; the frame fails and the process can exit. On an interrupt (Ctrl-C,
-    SIGTERM), the writer is given a few seconds to finish before its input is closed under it.
-    """
-    done, failure = threading.Event(), []
-
-    def run() -> None:
-        try:
-            write(tmp)
-        except BaseException as exc:  # handed to the caller's thread
-            failure.append(exc)
-        finally:
-            done.set()
-
-    try:
-        threading.Thread(target=run, name="relight-write", daemon=True).start()
-    except RuntimeError:  # no thread to spare (a worker's address-space limit): write here, unbounded
-        write(tmp)
-        return
-    last, since = _size(tmp), time.monotonic()
-    try:
-        while not done.wait(0.5):
-            size = _size(tmp)
-            if size != last:
-                last, since = size, time.monotonic()
-            elif time.monotonic() - since > stall:
-                full = _full(tmp)
-                why = full.strerror if full else "the writer stopped"
-                given_up = WriteError(f"{path}: {why} (nothing written for {stall:g} s)")
-                given_up.writer_alive = True  # what it reads must stay open: see stream_image
-                raise given_up
-    except WriteError:
-        raise
-    except BaseException:
-        done.wait(min(stall, 5.0))
-        raise
-    if failure:
-        raise failure[0]
-
-
-def _commit_steps(path: Path, tmp: Path, overwrite: bool, write, stall: float) -> None:
-    try:
-        try:
-            _bounded(path, tmp, write, stall)
-        except WriteError as exc:
-            full = _full(tmp)  # a writer's "write failed" on a full disk: say so, as the system does
-            if full is None or full.strerror in str(exc):
-                raise
-            raise WriteError(f"{path}: {full.strerror}") from exc
-        if path.exists():  # keep the replaced file's permissions
-            os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
-        sync = durable()
-        if sync:
-            _fsync(tmp)
-        if overwrite:
-            os.replace(tmp, path)
-        else:
-            _link_new(tmp, path)
-    except RelightError:
-        raise
-    except OSError as exc:  # no space left, no permission, a vanished folder: the system's reason
-        raise WriteError(f"{path}: {exc.strerror or safe_text(exc)}") from exc
-    if sync:
-        try:
-            _fsync(path.parent, directory=True)
-        except OSError:  # some file systems cannot sync a folder; the data itself is synced
-            pass
-
-
-# --- streaming: one scanline part, band by band ----------------------------------------------------
+    expected = max(0, file_size(Path(image.path)))  # the input's size: what the output is expected to take
+    commit(through_links(path), overwrite, lambda tmp: _write_file(tmp, path, image, specs), expected=expected)
 
 
 def read_header(path: str | os.PathLike) -> tuple[str, list]:
@@ -652,104 +452,3 @@ def read_layout(path: str | os.PathLike) -> tuple[str, list[Subimage]]:
             return inp.format_name(), subimages
     finally:
         inp.close()
-
-
-def streamable(format_name: str, specs: list) -> bool:
-    """Whether :func:`stream_image` can copy this file exactly: one scanline EXR part of half/float channels."""
-    if format_name != "openexr" or len(specs) != 1:
-        return False
-    spec = specs[0]
-    return not spec.deep and spec.tile_width == 0 and set(_channel_formats(spec)) <= {"half", "float"}
-
-
-STREAM_ROWS = 64  # scanlines per streamed band (benchmarks/bench_files.py --streaming compares 256)
-
-
-def _band_rows(spec: oiio.ImageSpec) -> int:
-    """Rows of one band: :data:`STREAM_ROWS`, rounded up to whole chunks of the file (16 rows for ZIP, 32
-    for PIZ, 256 for DWAB: a chunk split between two bands would be decoded twice)."""
-    chunk = max(1, spec.getattribute("oiio:RowsPerChunk") or 1)
-    return -(-STREAM_ROWS // chunk) * chunk
-
-
-def stream_image(
-    src: str | os.PathLike,
-    dst: str | os.PathLike,
-    band_fn,
-    *,
-    overwrite: bool = False,
-    color_interop_id: str | None = None,
-    attributes: dict | None = None,
-    rows: int | None = None,
-    finish=None,
-) -> None:
-    """Read ``src`` a band of scanlines at a time, call ``band_fn(pixels)`` on each (rows, W, C) float32
-    band to change it in place, and write it to ``dst`` with :func:`write_image`'s metadata rules and
-    atomic commit. Only for :func:`streamable` files.
-
-    Half and float survive float32 exactly, so untouched channels are copied bit for bit. One band is
-    decoded and relit while the one before is encoded and written (OpenImageIO lets go of the GIL), and
-    only two bands are held, never the image. ``rows`` defaults to :func:`_band_rows`. ``finish()``, when
-    given, is called once every band is written and before the file is committed: what it raises leaves
-    nothing behind (the output policy's verdict on what the bands lost).
-
-    Raises what :func:`read_image` (for ``src``) and :func:`write_image` (for ``dst``) raise.
-    """
-    src, path = Path(src), Path(dst)
-    if os.path.lexists(path) and not overwrite:
-        raise _exists(path, src)
-    inp = _open(src)
-    try:
-        spec = _checked_spec(oiio.ImageSpec(inp.spec()), src)
-        out_spec = _output_spec(Part(spec, None), color_interop_id, attributes)
-        step = rows or _band_rows(spec)
-
-        def write(tmp: Path) -> None:
-            out = _writer(path)
-            try:
-                if not out.open(str(tmp), out_spec, "Create"):
-                    raise WriteError(f"{path}: cannot create: {_oiio_error(out)}")
-                _stream_bands(inp, out, spec, step, band_fn, src, path)
-                if not out.close():
-                    raise WriteError(f"{path}: cannot finish the file: {_oiio_error(out)}")
-                if finish is not None:
-                    finish()
-            finally:
-                out.close()
-
-        with _decoding(src):
-            _commit(path, overwrite, write, expected=src.stat().st_size)
-    except WriteError as exc:
-        if getattr(exc, "writer_alive", False):  # a writer given up may still read: leave its input open
-            inp = None
-        raise
-    finally:
-        if inp is not None:
-            inp.close()
-
-
-def _stream_bands(inp, out, spec, rows: int, band_fn, src: Path, path: Path) -> None:
-    """Decode and relight band k + 1 here while a thread of its own encodes and writes band k."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    def put(y: int, end: int, band: np.ndarray) -> None:
-        if not out.write_scanlines(y, end, 0, band):
-            raise WriteError(f"{path}: cannot write scanlines {y}-{end}: {_oiio_error(out)}")
-
-    with ThreadPoolExecutor(1, thread_name_prefix="relight-encode") as encoder:
-        pending = None
-        for y in range(spec.y, spec.y + spec.height, rows):
-            end = min(y + rows, spec.y + spec.height)
-            band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, "float")
-            if band is None:
-                raise ImageError(f"{src}: cannot read scanlines {y}-{end}: {_oiio_error(inp)}")
-            band = band.reshape(end - y, spec.width, spec.nchannels)
-            band_fn(band)
-            if pending is not None:
-                pending.result()  # the write before: its error, and a bound of two bands in memory
-            try:
-                pending = encoder.submit(put, y, end, band)
-            except RuntimeError:  # no thread to spare (a worker's address-space limit): write it here
-                pending = put(y, end, band)
-        if pending is not None:
-            pending.result()

@@ -189,12 +189,12 @@ def resume(todo: list[Task], planner: Planner, manifest: Manifest) -> tuple[list
     return remaining, done, ours
 
 
-_TEMPORARY = re.compile(r"\.(.*)\.[0-9a-f]{8}\.tmp(\.[^.]*)?")  # relight.io's temporary names, beside the output
+_TEMPORARY = re.compile(r"\.(.*)\.[0-9a-f]{8}\.tmp(\.[^.]*)?")  # relight.commit's temporary names, beside the output
 
 
 def remove_stale_temporaries(todo: list[Task]) -> list[str]:
     """Delete the temporary files that writes of these outputs left behind when their process was killed
-    (``kill -9``, the OOM killer): see ``relight.io._commit``. Returns the paths removed."""
+    (``kill -9``, the OOM killer): see ``relight.commit.commit``. Returns the paths removed."""
     by_folder: dict[str, set[str]] = {}
     for t in todo:
         folder, name = os.path.split(os.path.abspath(t.output))

@@ -315,14 +315,15 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
     ``notes`` saying what the output lost when ``--allow-loss`` let it.
 
     A single-part scanline EXR relit by one matrix into an EXR is streamed band by band
-    (:func:`relight.io.stream_image`); anything else is read whole, relit part by part, converted for the
+    (:func:`relight.stream.stream_image`); anything else is read whole, relit part by part, converted for the
     output's format (:func:`relight.outputs.convert`: refused when it would lose data unless allowed) and
     written back. Each part is relit in its own colour space.
     """
     from . import exr
-    from .io import output_format, read_header, read_image, stream_image, streamable, write_image
+    from .io import output_format, read_header, read_image, write_image
     from .metadata import channel_formats
     from .outputs import Overflow, convert, verdict
+    from .stream import stream_image, streamable
 
     allow = getattr(planner.settings, "allow_loss", ())
     output = _checked_output(task, overwrite)

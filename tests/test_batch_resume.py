@@ -23,9 +23,9 @@ MANIFEST = batch.MANIFEST_NAME
 # that a kill lands mid-batch and mid-write. Spawned pool workers import this file too (as __mp_main__).
 SLOW_CLI = """\
 import os, sys, time
-import relight.io as rio
+import relight.commit as rcommit
 
-_real = rio._fsync
+_real = rcommit._fsync
 
 
 def _slow(path, **kwargs):
@@ -34,7 +34,7 @@ def _slow(path, **kwargs):
     return _real(path, **kwargs)
 
 
-rio._fsync = _slow
+rcommit._fsync = _slow
 
 if __name__ == "__main__":
     from relight.cli import main

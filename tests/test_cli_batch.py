@@ -217,7 +217,7 @@ def test_debug_shows_the_traceback_and_the_default_does_not(shot, tmp_path):
     res = run(*args)
     assert res.returncode == 1 and "Traceback" not in res.stderr and "1 done, 1 failed" in res.stderr
     res = run("--debug", *args, "--overwrite")
-    assert res.returncode == 1 and "Traceback" in res.stderr and "relight/io.py" in res.stderr
+    assert res.returncode == 1 and "Traceback" in res.stderr and "relight/stream.py" in res.stderr
     res = run("apply", tmp_path / "none.exr", "-o", tmp_path / "x.exr", "--from", FROM, "--to", TO)
     assert res.returncode == 1 and res.stderr.count("\n") == 1 and "none.exr: no such file" in res.stderr
     res = run("apply", tmp_path / "none.exr", "-o", tmp_path / "x.exr", "--from", FROM, "--to", TO, "--debug")
@@ -377,9 +377,9 @@ def test_same_path_with_overwrite_relights_in_place(tmp_path, matrix, capsys):
 
 
 def test_a_failure_mid_write_leaves_no_output(shot, tmp_path, monkeypatch, capsys):
-    import relight.io as rio
+    import relight.commit as rcommit
 
-    real, calls = rio._fsync, []
+    real, calls = rcommit._fsync, []
 
     def failing(path, **kwargs):  # called once the temporary file is written, before it is renamed
         if kwargs.get("directory"):
@@ -389,7 +389,7 @@ def test_a_failure_mid_write_leaves_no_output(shot, tmp_path, monkeypatch, capsy
             raise OSError(28, "No space left on device")  # named after the frame's output
         return real(path, **kwargs)
 
-    monkeypatch.setattr(rio, "_fsync", failing)
+    monkeypatch.setattr(rcommit, "_fsync", failing)
     out = tmp_path / "out"
     code, err = main("apply", shot / "shot.####.exr", "--frames", "1001-1003", "-o", out / "r.####.exr",
                      "--from", FROM, "--to", TO, capsys=capsys)  # fmt: skip

@@ -22,6 +22,7 @@ import pytest
 
 from relight import cli, exr
 from relight import io as rio
+from relight import stream as rstream
 
 BOUND_S = 20  # a write that cannot complete must fail within this
 FULL = "No space left on device"
@@ -102,7 +103,7 @@ def test_openimageio_writers_meet_the_full_disk_and_say_so(disk, tmp_path, kind)
     started = time.monotonic()
     with pytest.raises(rio.WriteError) as info:
         if kind == "scanline":
-            rio.stream_image(src, dst, noise)
+            rstream.stream_image(src, dst, noise)
         else:
             image = rio.read_image(src)
             assert (len(image.parts) > 1) == (kind == "mip")
@@ -122,7 +123,7 @@ def test_the_openexr_bindings_meet_the_full_disk_and_say_so(disk, tmp_path, rng)
     class Noise:  # a relight that makes the colour incompressible
         any_shape = True
 
-        def apply(self, pixels, channels):
+        def apply(self, pixels, channels, watch=None):
             noise(pixels)
 
     specs = rio.read_header(src)[1]
@@ -148,7 +149,7 @@ def test_the_deep_writer_meets_the_full_disk_and_says_so(disk, tmp_path):
     class Noise:  # a relight that makes the colour incompressible
         any_shape = True
 
-        def apply(self, pixels, channels):
+        def apply(self, pixels, channels, watch=None):
             noise(pixels)
 
     specs = rio.read_header(src)[1]
@@ -164,6 +165,7 @@ HANGING_WRITE = """
 import sys, time
 from pathlib import Path
 import numpy as np, OpenImageIO as oiio
+from relight import commit as rcommit
 from relight import io as rio
 
 def write(tmp):  # OpenImageIO 3.2's tiled write_image: on a full disk it never returns
@@ -177,7 +179,7 @@ def write(tmp):  # OpenImageIO 3.2's tiled write_image: on a full disk it never 
 
 started = time.monotonic()
 try:
-    rio._commit(Path(sys.argv[1]), False, write, stall=2)
+    rcommit.commit(Path(sys.argv[1]), False, write, stall=2)
 except rio.WriteError as exc:
     print(f"{time.monotonic() - started:.1f} {exc}")
 """

@@ -9,7 +9,9 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 
+from relight import commit as rcommit
 from relight import io as rio
+from relight import stream as rstream
 
 
 def _samples() -> Path:
@@ -593,11 +595,11 @@ def test_a_failed_write_names_the_output_and_the_system_reason(tmp_path, rng, mo
     def full(path, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(rio, "_fsync", full)
+    monkeypatch.setattr(rcommit, "_fsync", full)
     with pytest.raises(rio.WriteError, match=r"^.*out\.exr: No space left on device$"):
         rio.write_image(dst, image)
     with pytest.raises(rio.WriteError, match=r"streamed\.exr: No space left on device$"):
-        rio.stream_image(src, tmp_path / "streamed.exr", lambda band: None)
+        rstream.stream_image(src, tmp_path / "streamed.exr", lambda band: None)
     assert leftovers(tmp_path, src) == []
 
 
@@ -605,7 +607,7 @@ def test_an_output_without_a_writer_is_a_write_error(tmp_path):
     src = tmp_path / "in.exr"
     _scanline_exr(src)
     with pytest.raises(rio.WriteError, match=r"out\.nosuchformat: no image format has the extension"):
-        rio.stream_image(src, tmp_path / "out.nosuchformat", lambda band: None)
+        rstream.stream_image(src, tmp_path / "out.nosuchformat", lambda band: None)
     assert leftovers(tmp_path, src) == []
 
 
@@ -679,8 +681,8 @@ def test_stream_equals_read_relight_write(tmp_path):
     src = tmp_path / "in.exr"
     _scanline_exr(src)
     fmt, specs = rio.read_header(src)
-    assert rio.streamable(fmt, specs)
-    rio.stream_image(src, tmp_path / "s.exr", _double_rgb, color_interop_id="lin_rec709_scene", rows=16)
+    assert rstream.streamable(fmt, specs)
+    rstream.stream_image(src, tmp_path / "s.exr", _double_rgb, color_interop_id="lin_rec709_scene", rows=16)
     image = rio.read_image(src)
     _double_rgb(image.parts[0].pixels)
     rio.write_image(tmp_path / "w.exr", image, color_interop_id="lin_rec709_scene")
@@ -703,17 +705,17 @@ def test_stream_failure_leaves_nothing(tmp_path):
             raise RuntimeError("injected")
 
     with pytest.raises(RuntimeError):
-        rio.stream_image(src, tmp_path / "out.exr", fail_late, rows=16)
+        rstream.stream_image(src, tmp_path / "out.exr", fail_late, rows=16)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.exr"]
     with pytest.raises(rio.OutputExists):
-        rio.stream_image(src, src, _double_rgb)
+        rstream.stream_image(src, src, _double_rgb)
 
 
 def test_only_single_scanline_parts_stream(tmp_path):
     _scanline_exr(tmp_path / "t.exr", tiled=True)
-    assert not rio.streamable(*rio.read_header(tmp_path / "t.exr"))
+    assert not rstream.streamable(*rio.read_header(tmp_path / "t.exr"))
     for sample in ("ScanLines_Carrots.exr", "Chromaticities_Rec709.exr"):
-        assert rio.streamable(*rio.read_header(SAMPLES / sample))
+        assert rstream.streamable(*rio.read_header(SAMPLES / sample))
 
 
 # --- colour tags per part, links, names in messages, headers ---------------------------------------
@@ -755,9 +757,7 @@ def test_the_input_as_output_is_named_so(tmp_path, rng):
 
 def test_openimageio_messages_name_the_output_not_the_temporary():
     message = 'Could not open "shots/.plate.1001.0badcafe.tmp.exr" (No space left on device)'
-    assert rio._TEMPORARY.sub(lambda m: f"{m['folder'] or ''}{m['stem']}{m['suffix'] or ''}", message) == (
-        'Could not open "shots/plate.1001.exr" (No space left on device)'
-    )
+    assert rcommit.hide_temporaries(message) == ('Could not open "shots/plate.1001.exr" (No space left on device)')
 
 
 def test_output_format():

@@ -67,7 +67,7 @@ def cmd_apply(args) -> int:
         raise UsageError(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
     if args.overwrite and args.skip_existing:
         raise UsageError("--overwrite and --skip-existing exclude each other")
-    if args.no_fsync:  # relight.io.durable(); in the environment, so that pool workers inherit it
+    if args.no_fsync:  # relight.commit.durable(); in the environment, so that pool workers inherit it
         os.environ["RELIGHT_NO_FSYNC"] = "1"
     request = request_of(args)
     planner = batch.Planner(request)

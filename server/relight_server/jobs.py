@@ -220,7 +220,7 @@ def decoded_bytes(specs) -> int:
 def working_memory(format_name: str, specs, recipe) -> tuple[int, str]:
     """The estimated peak memory of relighting this file (bytes) and how it is relit (a key of
     :data:`WORKING_MEMORY`); ``recipe`` is the plan of its first colour part, or None."""
-    from relight.io import streamable
+    from relight.stream import streamable
 
     if recipe is not None and recipe.matrix is not None:
         how = "streamed" if streamable(format_name, specs) else "matrix"
