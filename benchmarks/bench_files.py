@@ -375,7 +375,8 @@ def main() -> int:
         base_wall, base_rss, _ = run_child([sys.executable, "-c", "import numpy, OpenImageIO, relight.cli"])
         runs = {f: {t: [] for t in TOOLS} for f in FRAMES}
         rss = {f: {t: [] for t in TOOLS} for f in FRAMES}
-        fixed = {"relight apply, 16x16 frame": ([], []), "ocioconvert, 16x16 frame": ([], [])}
+        floor = "python -c 'import numpy, OpenImageIO' (the start-up floor)"
+        fixed = {"relight apply, 16x16 frame": ([], []), "ocioconvert, 16x16 frame": ([], []), floor: ([], [])}
         phases = {f: [] for f in FRAMES}
         for rep in range(args.repeats):
             for frame in FRAMES:
@@ -392,6 +393,7 @@ def main() -> int:
             for name, argv in (
                 ("relight apply, 16x16 frame", cli_argv(tiny, folder / "tiny_out.exr")),  # replaced each time
                 ("ocioconvert, 16x16 frame", ocioconvert_argv(tiny, folder / "tiny_out.exr", clf, "half")),
+                (floor, [sys.executable, "-c", "import numpy, OpenImageIO"]),
             ):
                 wall, peak, _ = run_child(argv)
                 fixed[name][0].append(wall)

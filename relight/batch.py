@@ -21,9 +21,9 @@ import contextlib
 import os
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from .errors import OutputExists, UsageError, safe_text
-from .executors import Job, Result, SchedulerError, error_line, open_executor, outcome, process_frame
 from .frames import Task
 from .manifest import (
     MANIFEST_NAME,
@@ -35,9 +35,12 @@ from .manifest import (
     same_file,
 )
 from .pipeline import Planner, Recipe, input_space, probe, recipe_for, relight_file
-from .pool import cores, thread_environment
 from .progress import Progress
 from .request import RelightRequest
+
+if TYPE_CHECKING:  # imported on first use (__getattr__ below)
+    from .executors import Job, Result, SchedulerError, error_line, process_frame
+    from .pool import cores, thread_environment
 
 Settings = RelightRequest  # the one request type; the name stays for the batch's callers
 
@@ -69,6 +72,22 @@ __all__ = [
     "same_file",
     "thread_environment",
 ]
+
+# The executors and the pool (multiprocessing, Pebble) only when frames are run: a one-file `relight apply`
+# uses this module's checks and never pays for them (docs/benchmarks.md, fixed cost).
+_LAZY = {
+    **dict.fromkeys(("Job", "Result", "SchedulerError", "error_line", "open_executor", "outcome", "process_frame"),
+                    "executors"),
+    **dict.fromkeys(("cores", "thread_environment"), "pool"),
+}  # fmt: skip
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class Interrupted(KeyboardInterrupt):
@@ -184,6 +203,8 @@ def run(
     Ctrl-C or SIGTERM raise :class:`Interrupted`, with the summary so far; the frames in flight are lost,
     not half-written.
     """
+    from .executors import Result
+
     total = len(todo) + len(skipped) + len(done)
     progress = progress or Progress(total, quiet=True, bar=False)
     summary = Summary(total)
@@ -260,6 +281,9 @@ def _execute(todo, planner, jobs, scheduler, overwrite, make_folders, fail_fast,
              planned_here, summary) -> None:  # fmt: skip
     from collections import deque
     from concurrent.futures import FIRST_COMPLETED, wait
+
+    from .executors import Job, open_executor, outcome
+    from .pool import cores
 
     jobs = max(1, jobs if scheduler else min(jobs, len(todo)))
     if jobs > 1 or scheduler is not None:
