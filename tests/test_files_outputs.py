@@ -71,12 +71,12 @@ def relit_linear(pixels):
 def test_hdr_into_jpeg_is_refused_without_the_flag(hdr, tmp_path, capsys):
     src, _ = hdr
     code, err = apply(capsys, src, "-o", tmp_path / "out.jpg", *LIGHTS)
-    assert code == 2 and len(err) == 1, err
+    assert code == 1 and len(err) == 1, err  # relight.errors.LossRefused: this file fails, not the request
     assert "would lose data: alpha dropped (33.3% of pixels not opaque)" in err[0]
     assert "of pixels clipped to [0, 1]" in err[0] and "quantised to 8 bits" in err[0]
     assert "--allow-loss alpha,clip,quantise" in err[0]
     code, err = apply(capsys, src, "-o", tmp_path / "out.jpg", *LIGHTS, "--allow-loss", "alpha,clip")
-    assert code == 2 and "--allow-loss quantise to accept" in err[0]
+    assert code == 1 and "--allow-loss quantise to accept" in err[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["hdr.exr"]  # nothing written, no temporary
 
 
@@ -102,7 +102,7 @@ def test_hdr_into_png_is_encoded_with_straight_alpha_in_16_bits(hdr, tmp_path, c
     src, pixels = hdr
     out = tmp_path / "out.png"
     code, err = apply(capsys, src, "-o", out, *LIGHTS)
-    assert code == 2 and "alpha" not in err[0] and "--allow-loss clip,quantise" in err[0]
+    assert code == 1 and "alpha" not in err[0] and "--allow-loss clip,quantise" in err[0]
     code, err = apply(capsys, src, "-o", out, *LIGHTS, "--allow-loss", "clip,quantise")
     assert code == 0 and "quantised to 16 bits" in err[0], err
     spec, got = read(out, straight=True)
@@ -121,7 +121,7 @@ def test_an_integer_file_relit_beyond_its_range_is_refused_then_named(tmp_path, 
     pixels[:2] = 1.0  # 25% white
     write(src, pixels, fmt="uint8")
     code, err = apply(capsys, src, "-o", tmp_path / "out.png", *LIGHTS)
-    assert code == 2 and "25% of pixels clipped to [0, 1]" in err[0] and "--allow-loss clip " in err[0]
+    assert code == 1 and "25% of pixels clipped to [0, 1]" in err[0] and "--allow-loss clip " in err[0]
     code, err = apply(capsys, src, "-o", tmp_path / "out.png", *LIGHTS, "--allow-loss", "clip")
     assert code == 0 and "25% of pixels clipped" in err[0]
     dark = tmp_path / "dark.png"
@@ -141,7 +141,7 @@ def test_exr_into_tiff_keeps_every_value_and_names_the_channel_names_tiff_loses(
     with_z = tmp_path / "z.exr"
     write(with_z, np.ones((8, 8, 5), np.float32), names=("R", "G", "B", "A", "Z"))
     code, err = apply(capsys, with_z, "-o", tmp_path / "z.tif", *LIGHTS)
-    assert code == 2 and "names of channels Z lost" in err[0]
+    assert code == 1 and "names of channels Z lost" in err[0]
 
 
 @pytest.mark.parametrize("tiled", [False, True], ids=["streamed", "whole"])
@@ -219,4 +219,73 @@ def test_rgbe_holds_no_negative_values(tmp_path, capsys):
     src = tmp_path / "in.hdr"
     write(src, np.tile(np.array([0.02, 0.05, 0.9], np.float32), (4, 4, 1)), fmt="float", names=("R", "G", "B"))
     code, err = apply(capsys, src, "-o", tmp_path / "out.hdr", "--from", "D65", "--to", "1,0.05,0.05")
-    assert code == 2 and "100% of pixels clipped at 0 (RGBE)" in err[0], err
+    assert code == 1 and "100% of pixels clipped at 0 (RGBE)" in err[0], err
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_lossy_frame_fails_only_itself(tmp_path, capsys, jobs):
+    """Three sRGB PNG frames, the second with whites a yellower light takes above 1: that frame is refused
+    (clip) and named, the other two are written, the summary counts one failure, the exit is 1."""
+    for frame in (1, 2, 3):
+        pixels = np.full((8, 8, 3), 0.4, np.float32)
+        if frame == 2:
+            pixels[:2] = 1.0
+        write(tmp_path / f"shot.{frame:04d}.png", pixels, fmt="uint8")
+    out = tmp_path / "out"
+    code, err = apply(capsys, tmp_path / "shot.####.png", "-o", out / "shot.####.png", *LIGHTS, "--jobs", jobs)
+    assert code == 1, err
+    refused = [line for line in err if "would lose data" in line]
+    assert len(refused) == 1 and "shot.0002.png" in refused[0] and "25% of pixels clipped" in refused[0], err
+    assert "3 frames: 2 done, 1 failed" in err[-1], err
+    assert sorted(p.name for p in out.iterdir() if p.suffix == ".png") == ["shot.0001.png", "shot.0003.png"]
+    assert not [p for p in out.iterdir() if ".tmp" in p.name]
+
+
+def _half_file(path, layout, pixels):
+    """A half RGB EXR of ``pixels``: scanline (streamed), tiled (read whole) or with a uint32 id channel
+    above 2**24 (through the OpenEXR bindings)."""
+    if layout == "ids":
+        import OpenEXR
+
+        channels = {c: pixels[..., k].astype(np.float16) for k, c in enumerate("RGB")}
+        channels["id"] = np.full(pixels.shape[:2], 2**31 + 7, np.uint32)
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION}, channels).write(str(path))
+    else:
+        write(path, pixels, names=("R", "G", "B"), tiled=layout == "tiled")
+
+
+@pytest.mark.parametrize("layout", ["streamed", "tiled", "ids"])
+def test_half_values_relit_past_65504_are_an_overflow(tmp_path, capsys, layout):
+    """60000 in a half file is exact; a red gain of 1.2 makes it 72000, which half stores as Inf: refused
+    (nothing written), then with --allow-loss overflow written as Inf and named with its share. 40000
+    becomes 48000 (no loss); Inf and NaN in the input stay as they were and count for nothing."""
+    pixels = np.full((8, 8, 3), 0.5, np.float32)
+    pixels[0, :2, 0] = 60000.0  # 2 of 64 pixels overflow: 3.12%
+    pixels[1, 0, 0] = 40000.0
+    pixels[2, 0, :] = (np.inf, np.nan, -np.inf)
+    src, out = tmp_path / "in.exr", tmp_path / "out.exr"
+    _half_file(src, layout, pixels)
+    gain = ["--from", "1,1,1", "--to", "1.2,1,1", "--method", "classical", "--space", "lin_rec709"]
+    code, err = apply(capsys, src, "-o", out, *gain)
+    assert code == 1 and len(err) == 1, err
+    assert "3.12% of pixels above half's largest value 65504, written as Inf" in err[0], err
+    assert "--allow-loss overflow to accept it" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.exr"]  # nothing written, no temporary
+
+    code, err = apply(capsys, src, "-o", out, *gain, "--allow-loss", "overflow")
+    assert code == 0 and len(err) == 1 and "lossy output (--allow-loss): 3.12% of pixels above" in err[0], err
+    _, got = read(out)
+    assert np.isposinf(got[0, :2, 0]).all() and got[1, 0, 0] == 48000.0
+    assert np.isposinf(got[2, 0, 0]) and np.isnan(got[2, 0, 1]) and np.isneginf(got[2, 0, 2])
+    np.testing.assert_allclose(got[3:, :, 0], 0.6, rtol=1e-3)
+
+
+@pytest.mark.parametrize("layout", ["streamed", "tiled"])
+def test_non_finite_inputs_are_no_overflow(tmp_path, capsys, layout):
+    """A half file holding Inf and NaN and values up to 65504, relit by gains below 1: nothing is lost."""
+    pixels = np.full((8, 8, 3), 65504.0, np.float32)
+    pixels[0, 0, :] = (np.inf, np.nan, -np.inf)
+    src = tmp_path / "in.exr"
+    _half_file(src, layout, pixels)
+    gain = ["--from", "1,1,1", "--to", "0.9,1,0.8", "--method", "classical", "--space", "lin_rec709"]
+    assert apply(capsys, src, "-o", tmp_path / "out.exr", *gain) == (0, [])
