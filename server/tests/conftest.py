@@ -143,6 +143,26 @@ def start_server(tmp_path):
 
 
 #: The module server's limits: one job and no queue (so that 503s are easy to provoke), small sizes.
+@pytest.fixture(scope="session")
+def long_job_frame():
+    """``long_job_frame(path, side)``: a ``side`` x ``side`` half EXR of one colour, written by OIIO: a ZIP
+    upload of a few hundred KB that keeps a worker busy for seconds under the per-pixel Smits relight
+    whatever is cached (about 0.6 s per megapixel on 2 cores), for tests that need a job still running
+    when they act on it."""
+    return _long_job_frame
+
+
+def _long_job_frame(path: Path, side: int) -> Path:
+    import OpenImageIO as oiio
+
+    spec = oiio.ImageSpec(side, side, 3, "half")
+    spec.attribute("compression", "zip")
+    frame = oiio.ImageBuf(spec)
+    oiio.ImageBufAlgo.fill(frame, [0.4, 0.3, 0.2])
+    assert frame.write(str(path)), oiio.geterror()
+    return path
+
+
 LIMITS = ("--jobs", "1", "--queue", "0", "--max-body-mb", "4", "--max-pixels", "4000000", "--max-resolution", "4096")
 
 

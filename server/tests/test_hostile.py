@@ -51,11 +51,9 @@ def small(tmp_path_factory) -> bytes:
 
 
 @pytest.fixture(scope="module")
-def slow_frame(tmp_path_factory) -> bytes:
-    """A smooth 1600x1200 frame: small once compressed, seconds of work for the per-pixel Smits relight."""
-    y, x = np.mgrid[0:1200, 0:1600].astype(np.float32)
-    px = np.stack([x / 1600, y / 1200, (x + y) / 2800], axis=-1)
-    return write_exr(tmp_path_factory.mktemp("img") / "slow.exr", px).read_bytes()
+def slow_frame(tmp_path_factory, long_job_frame) -> bytes:
+    """A 7.8 MP frame (within HOSTILE's 8 MP) small once compressed, seconds of per-pixel Smits work."""
+    return long_job_frame(tmp_path_factory.mktemp("img") / "slow.exr", 2800).read_bytes()
 
 
 def problem(code, headers, body, status: int, kind: str) -> dict:

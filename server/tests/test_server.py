@@ -285,14 +285,14 @@ def gradient_exr(path: Path, w: int = 1200, h: int = 900) -> Path:
     return write_exr(path, px, "RGB", ["half"] * 3)
 
 
-def test_a_slow_upload_holds_no_job_place_and_a_full_queue_is_503(server, rgbaz, tmp_path):
+def test_a_slow_upload_holds_no_job_place_and_a_full_queue_is_503(server, rgbaz, tmp_path, long_job_frame):
     # jobs=1, queue=0. A job's place is taken only once the body has arrived: a slow upload leaves it free.
     slow = socket.create_connection(("127.0.0.1", server.port))
     slow.sendall(
         b"POST /v1/relight?from=D65&to=A HTTP/1.1\r\nHost: x\r\nContent-Type: application/octet-stream\r\n"
         b"Content-Length: 100000\r\n\r\n\x76\x2f\x31\x01"
     )
-    big = gradient_exr(tmp_path / "gradient.exr").read_bytes()
+    big = long_job_frame(tmp_path / "long.exr", 2000).read_bytes()  # 4 MP: the module server's limit
     import threading
 
     running = {}
@@ -343,13 +343,11 @@ def test_pool_recovers_after_an_idle_worker_is_killed(server, rgbaz):
     assert server.private_files() == []
 
 
-def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(start_server, tmp_path, rgbaz):
-    # The first per-pixel Smits relight in a worker compiles its kernel: seconds on 2 cores, with a 2 MP
-    # frame to read and write besides. The limit is a fraction of that, but must run out while the job
-    # runs, not before a worker takes it: the worker is warmed (started, relight imported) by a small
-    # request first, which alone must fit well within the limit.
-    rng = np.random.default_rng(9)
-    big = write_exr(tmp_path / "big.exr", rng.uniform(0, 1, (1080, 1920, 3)).astype(np.float32), "RGB", ["half"] * 3)
+def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(start_server, tmp_path, rgbaz, long_job_frame):
+    # A job many times the limit, whatever is cached: 16 MP through the per-pixel Smits relight is about
+    # 10 s on 2 cores; the limit is 1 s. It must run out while the job runs, not before a worker takes it,
+    # so the worker is warmed by a small request first.
+    big = long_job_frame(tmp_path / "big.exr", 4096)
     s = start_server("--jobs", "1", "--timeout-s", "1")
     warm = time.monotonic() + 30
     while s.post("/v1/relight?from=D65&to=A&method=classical", rgbaz.read_bytes())[0] != 200:
@@ -368,13 +366,12 @@ def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(start_serv
     assert s.private_files() == []
 
 
-def test_a_worker_killed_mid_job_is_a_503_service_fault_and_is_replaced(start_server, tmp_path):
+def test_a_worker_killed_mid_job_is_a_503_service_fault_and_is_replaced(start_server, tmp_path, long_job_frame):
     # what a decoder crash or the OOM killer does: the worker vanishes while it works on the file.
     # That is the machine's fault, not the request's: 503 with Retry-After, and the next request works.
     import threading
 
-    rng = np.random.default_rng(3)
-    big = write_exr(tmp_path / "big.exr", rng.uniform(0, 1, (1080, 1920, 3)).astype(np.float32), "RGB", ["half"] * 3)
+    big = long_job_frame(tmp_path / "big.exr", 4096)
     s = start_server("--jobs", "1", "--timeout-s", "60")
     (worker,) = s.workers()
     result = {}
