@@ -107,7 +107,7 @@ def main():
     machine = platform.processor() or platform.machine()
     print(f"machine: {machine}, {cores()} cores, Python {platform.python_version()}")
     print(f"{args.frames} frames {args.width}x{args.height} half RGBA EXR (ZIP, {size:.1f} MiB each)")
-    print(f"one frame in process: {1000 * t1:.1f} ms; the manifest's checksum (size, mtime, BLAKE2b) of one "
+    print(f"one frame in process: {1000 * t1:.1f} ms; the manifest's checksum (size, mtime, XXH3-128) of one "
           f"input: {1000 * th:.1f} ms")  # fmt: skip
     print()
     print("| executor | workers | elapsed s | frames/s | worker-s per frame | overhead per frame |")

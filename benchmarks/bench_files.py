@@ -2,6 +2,7 @@
 --ccmatrix` on 3840x2160 RGB EXRs, half and float, uncompressed, ZIP and PIZ.
 
     python benchmarks/bench_files.py [--repeats 5] [--workdir DIR] [--phases] [--streaming] [--deep]
+        [--sequence N [--only-sequence]]
 
 The frame is the bundled example photograph (relight/data/examples/MtTamWest.exr) cropped to 16:9 and
 upscaled to 3840x2160 (OIIO's default resize filter), with 1% multiplicative Gaussian grain (seed 2004)
@@ -27,7 +28,9 @@ time %M), against the decoded image (3840*2160*3 float32). The load average is p
 compare only runs made on a quiet machine. With --phases, a child also times the steps of the
 whole-image path (files that cannot be streamed: tiled, multi-part) in a fresh process; with
 --streaming, one process times relight.stream.stream_image's band sizes and pipelining against a serial loop;
-with --deep, relight apply relights a 1920x1080 deep file (about 3.1 million samples).
+with --deep, relight apply relights a 1920x1080 deep file (about 3.1 million samples); with --sequence N,
+an N-frame shot is relit as a pipeline runs it: relight and oiiotool once over the sequence, ocioconvert
+once per frame (it takes one file).
 """
 
 from __future__ import annotations
@@ -316,6 +319,49 @@ def deep_study(folder: Path, width: int = 1920, height: int = 1080) -> None:
         )
 
 
+def sequence_study(paths: dict, folder: Path, m, clf: Path, frames: int, repeats: int) -> None:
+    """A shot of ``frames`` frames as a pipeline runs it: `relight apply` once over the sequence (one
+    process, --jobs 1), ocioconvert once per frame (it takes one file), oiiotool once over the sequence
+    (its frame-range syntax). Per-frame wall time, medians of interleaved rounds."""
+    first, last = 1001, 1000 + frames
+    print()
+    print(
+        f"A {frames}-frame shot (hard links of one 4K frame; medians of {repeats} interleaved rounds, s per frame; "
+        "ratios are the other tool's time over relight's):"
+    )
+    print()
+    print("| frame | relight apply (one process) | --no-fsync | ocioconvert per frame | oiiotool (one process) "
+          "| ocioconvert / relight | oiiotool / relight |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for frame, src in paths.items():
+        seq = folder / "seq"
+        shutil.rmtree(seq, ignore_errors=True)
+        seq.mkdir()
+        for n in range(first, last + 1):
+            os.link(src, seq / f"shot.{n}.exr")
+        out = folder / "seq_out"
+        rng = f"{first}-{last}"
+        pattern_in, pattern_out = seq / "shot.####.exr", out / "shot.####.exr"
+        each = [ocioconvert_argv(seq / f"shot.{n}.exr", out / f"shot.{n}.exr", clf, frame.split()[0])
+                for n in range(first, last + 1)]  # fmt: skip
+        tools = {
+            "relight": [cli_argv(pattern_in, pattern_out, "--frames", rng)],
+            "no-fsync": [cli_argv(pattern_in, pattern_out, "--frames", rng, "--no-fsync")],
+            "ocioconvert": each,
+            "oiiotool": [oiio_argv(seq / f"shot.{rng}#.exr", out / f"shot.{rng}#.exr", m)],
+        }
+        times = {t: [] for t in tools}
+        for rep in range(repeats):
+            for name in tools if rep % 2 == 0 else list(tools)[::-1]:
+                shutil.rmtree(out, ignore_errors=True)
+                out.mkdir()
+                times[name].append(sum(run_child(argv)[0] for argv in tools[name]) / frames)
+        r, nf, c, o = (median(times[t]) for t in tools)
+        print(f"| {frame} | {r:.3f} | {nf:.3f} | {c:.3f} | {o:.3f} | {c / r:.2f} | {o / r:.2f} |")
+    shutil.rmtree(folder / "seq", ignore_errors=True)
+    shutil.rmtree(folder / "seq_out", ignore_errors=True)
+
+
 def tiny_frame(folder: Path) -> Path:
     """A 16x16 RGB half EXR: `relight apply` on it is the fixed cost of a run (start, imports, plan, exit)."""
     import numpy as np
@@ -337,6 +383,8 @@ def main() -> int:
     ap.add_argument("--phases", action="store_true", help="also time the steps of the whole-image path")
     ap.add_argument("--streaming", action="store_true", help="also compare band sizes and pipelining in-process")
     ap.add_argument("--deep", action="store_true", help="also time relight apply on a 1920x1080 deep EXR")
+    ap.add_argument("--sequence", type=int, metavar="N", help="also time an N-frame shot (one relight process)")
+    ap.add_argument("--only-sequence", action="store_true", help="skip the one-file rounds (with --sequence)")
     args = ap.parse_args()
 
     import numpy as np
@@ -372,6 +420,9 @@ def main() -> int:
         for note in verify(paths, folder, m, clf):  # also the warm-up: bytecode compiled, files cached
             print("check:", note)
 
+        if args.sequence and args.only_sequence:
+            sequence_study(paths, folder, m, clf, args.sequence, args.repeats)
+            return 0
         base_wall, base_rss, _ = run_child([sys.executable, "-c", "import numpy, OpenImageIO, relight.cli"])
         runs = {f: {t: [] for t in TOOLS} for f in FRAMES}
         rss = {f: {t: [] for t in TOOLS} for f in FRAMES}
@@ -443,6 +494,8 @@ def main() -> int:
         print(
             f"{ok}: peak RSS of relight apply <= {MEMORY_TARGET}x the decoded frame (worst {worst[3]:.2f}x, {worst[0]})"
         )
+        if args.sequence:
+            sequence_study(paths, folder, m, clf, args.sequence, args.repeats)
         if args.streaming:
             streaming_study(paths, folder, m, args.repeats)
         if args.deep:

@@ -35,8 +35,21 @@ __all__ = [
 MANIFEST_NAME = ".relight-manifest.jsonl"
 
 
-def _blake2b(path) -> str:
-    h = hashlib.blake2b(digest_size=16)
+#: The content hash a checksum records. XXH3-128 (the ``xxhash`` package) hashes at memory speed, about
+#: 9 GB/s here against BLAKE2b's 0.74: a frame's two checksums (input and output) cost 0.26 s with BLAKE2b
+#: on a 95 MB float 4K frame, more than the relight itself. It guards against accidents (a touched file,
+#: a truncated copy), not against an adversary, so a cryptographic hash buys nothing. Manifests written
+#: with BLAKE2b-128 (earlier versions) are still read.
+HASH = "xxh3_128"
+
+
+def _digest(path, algorithm: str = HASH) -> str:
+    if algorithm == "blake2b":
+        h = hashlib.blake2b(digest_size=16)
+    else:
+        import xxhash
+
+        h = xxhash.xxh3_128()
     buf = bytearray(1 << 20)
     view = memoryview(buf)
     with open(path, "rb", buffering=0) as f:
@@ -46,14 +59,15 @@ def _blake2b(path) -> str:
 
 
 def file_checksum(path) -> dict:
-    """Size, mtime (ns) and a BLAKE2b-128 of the file's bytes."""
+    """Size, mtime (ns) and an XXH3-128 of the file's bytes."""
     st = os.stat(path)
-    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "blake2b": _blake2b(path)}
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, HASH: _digest(path)}
 
 
 def same_file(path, recorded: dict | None) -> bool:
     """Whether ``path`` still has the recorded checksum: the same size, and the same mtime or else the same hash
-    (a file touched but not changed is still the same)."""
+    (a file touched but not changed is still the same); a record's hash is XXH3-128, or BLAKE2b-128 from
+    earlier versions."""
     if not recorded:
         return False
     try:
@@ -64,7 +78,8 @@ def same_file(path, recorded: dict | None) -> bool:
         return False
     if st.st_mtime_ns == recorded.get("mtime_ns"):
         return True
-    return recorded.get("blake2b") is not None and _blake2b(path) == recorded["blake2b"]
+    algorithm = next((a for a in (HASH, "blake2b") if recorded.get(a) is not None), None)
+    return algorithm is not None and _digest(path, algorithm) == recorded[algorithm]
 
 
 def params_digest(settings: RelightRequest, recipe: Recipe | None) -> str:

@@ -204,6 +204,29 @@ def test_resume_after_kill_9_redoes_only_what_was_not_done(shot, tmp_path, jobs,
     assert not temporaries(out)  # what the kill left mid-write is gone
 
 
+def test_checksums_are_xxh3_and_an_earlier_versions_blake2b_is_still_read(tmp_path):
+    import hashlib
+
+    import xxhash
+
+    from relight import manifest
+
+    f = tmp_path / "plate.exr"
+    f.write_bytes(bytes(range(256)) * 4096)
+    rec = manifest.file_checksum(f)
+    assert rec == {
+        "size": 2**20,
+        "mtime_ns": f.stat().st_mtime_ns,
+        "xxh3_128": xxhash.xxh3_128(f.read_bytes()).hexdigest(),
+    }
+    touched = {**rec, "mtime_ns": rec["mtime_ns"] - 1}  # the same bytes, another mtime: the hash decides
+    earlier = {"size": rec["size"], "mtime_ns": rec["mtime_ns"] - 1}
+    earlier["blake2b"] = hashlib.blake2b(f.read_bytes(), digest_size=16).hexdigest()
+    assert manifest.same_file(f, touched) and manifest.same_file(f, earlier)
+    f.write_bytes(bytes(range(255, -1, -1)) * 4096)  # same size, other bytes
+    assert not manifest.same_file(f, touched) and not manifest.same_file(f, earlier)
+
+
 def test_a_changed_input_or_parameters_are_redone(shot, plates, tmp_path, capsys):
     out = tmp_path / "out"
     assert apply(plates, out, "-q", capsys=capsys)[0] == 0
