@@ -6,7 +6,7 @@ Each configuration relights the same generated sequence (half-float RGBA EXR, ZI
 a fresh output folder through :func:`relight.batch.run`, with the manifest on (the default of a batch), and
 prints a markdown table: elapsed seconds (including starting the pool or the cluster), frames/s, and the
 scheduler's per-frame overhead: worker-seconds per frame (elapsed x workers / frames) minus the time of one
-frame relit in process. Also: the cost of the manifest's BLAKE2b of one frame.
+frame relit in process. Also: the cost of the manifest's checksum (XXH3-128) of one frame.
 """
 
 from __future__ import annotations
