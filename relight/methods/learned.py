@@ -43,18 +43,28 @@ FIT_SPACE = "lin_rec709"
 CMFS = "CIE 1931 2 Degree Standard Observer"
 
 
-@functools.lru_cache(maxsize=1)
-def shipped() -> dict:
-    """The shipped fit: {"matrix_xyz": T (3x3 list), "objective": ..., ...}."""
-    with open(DATA, encoding="utf-8") as f:
+@functools.lru_cache(maxsize=4)
+def read_fit(path: Path) -> dict:
+    """A shipped fit (``relight/data/learned_*.json``): its parameters and the objective it reached."""
+    with open(path, encoding="utf-8") as f:
         return json.load(f)
+
+
+def fitted_array(path: Path, key: str) -> np.ndarray:
+    """The parameters ``key`` of the shipped fit at ``path``, as a read-only float64 array."""
+    a = np.array(read_fit(path)[key], dtype=np.float64)
+    a.flags.writeable = False
+    return a
+
+
+def shipped() -> dict:
+    """The shipped fit: {"matrix_xyz": T (k x 3 list), "objective": ..., ...}."""
+    return read_fit(DATA)
 
 
 def sensors() -> np.ndarray:
     """T (k, 3): XYZ -> the k learned sensors (read-only)."""
-    t = np.array(shipped()["matrix_xyz"], dtype=np.float64)
-    t.flags.writeable = False
-    return t
+    return fitted_array(DATA, "matrix_xyz")
 
 
 def von_kries(t: np.ndarray, xyz_s: np.ndarray, xyz_t: np.ndarray) -> np.ndarray:
@@ -187,4 +197,4 @@ def fit(data: TrainingData, sensors: int = SENSORS) -> np.ndarray:
     return t
 
 
-__all__ = ["LEARNED", "TrainingData", "fit", "objective", "sensors", "von_kries"]
+__all__ = ["LEARNED", "TrainingData", "fit", "fitted_array", "objective", "read_fit", "sensors", "von_kries"]

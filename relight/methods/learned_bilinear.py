@@ -18,8 +18,6 @@ checked for global lights only).
 
 from __future__ import annotations
 
-import functools
-import json
 import warnings
 from pathlib import Path
 
@@ -27,24 +25,21 @@ import numpy as np
 
 from .. import operators
 from .base import Context, Method, Plan, fmt, global_only
-from .learned import FIT_SPACE, LOSS_SCALE, WARM_PAIRS, WARM_SEED, TrainingData
+from .learned import FIT_SPACE, LOSS_SCALE, WARM_PAIRS, WARM_SEED, TrainingData, fitted_array, read_fit
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "learned_bilinear.json"
 #: Rows orthogonal to (1, 1, 1): the directions a coherent K_e's rows may move in.
 _NULL = np.array([[1.0, -1.0, 0.0], [1.0, 1.0, -2.0]]) / np.array([[np.sqrt(2)], [np.sqrt(6)]])
 
 
-@functools.lru_cache(maxsize=1)
 def shipped() -> dict:
-    with open(DATA, encoding="utf-8") as f:
-        return json.load(f)
+    """The shipped fit: {"K": (3, 3, 3) list, "objective": ..., ...}."""
+    return read_fit(DATA)
 
 
 def coefficients() -> np.ndarray:
     """The learned K (3, 3, 3), K[e] the paper's K_e for linear Rec.709 (read-only)."""
-    k = np.array(shipped()["K"], dtype=np.float64)
-    k.flags.writeable = False
-    return k
+    return fitted_array(DATA, "K")
 
 
 def coherent(params: np.ndarray, start: np.ndarray) -> np.ndarray:
