@@ -161,3 +161,33 @@ def test_a_file_mixing_a_deep_part_and_a_flat_part_with_exact_ids(tmp_path, rng,
     assert relit_flat["id"].dtype == np.uint32 and relit_flat["id"].tobytes() == flat["id"].tobytes()
     expected = np.stack([flat[c].astype(np.float32) for c in "RGB"], axis=-1) @ matrix.T.astype(np.float32)
     np.testing.assert_allclose(relit_flat["R"], expected[..., 0].astype(np.float16), rtol=2**-10, atol=1e-6)
+
+
+def test_a_sample_relit_past_half_range_is_an_overflow(tmp_path, capsys):
+    """One sample of 60000 in a half deep file, relit with a red gain of 1.2 (72000: Inf in half): refused
+    with its share and nothing written; with --allow-loss overflow written as Inf, the other samples relit."""
+    spec = oiio.ImageSpec(4, 4, 4, oiio.HALF)
+    spec.channelnames = ("R", "G", "B", "Z")
+    spec.channelformats = tuple(oiio.TypeDesc(t) for t in ("half", "half", "half", "float"))
+    spec.deep = True
+    deep = oiio.DeepData()
+    deep.init(spec)
+    for pixel in range(16):
+        deep.set_samples(pixel, 1)
+        for c, v in enumerate((60000.0 if pixel == 5 else 0.5, 0.5, 0.5, float(pixel))):
+            deep.set_deep_value(pixel, c, 0, v)
+    src, dst = tmp_path / "deep.exr", tmp_path / "relit.exr"
+    out = oiio.ImageOutput.create(str(src))
+    assert out.open(str(src), spec) and out.write_deep_image(deep), out.geterror()
+    out.close()
+    gain = ["--from", "1,1,1", "--to", "1.2,1,1", "--method", "classical", "--space", "lin_rec709"]
+    assert cli.main(["apply", str(src), "-o", str(dst), *gain]) == 1
+    err = capsys.readouterr().err
+    assert "6.25% of pixels above half's largest value 65504, written as Inf" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["deep.exr"]  # nothing written, no temporary
+    assert cli.main(["apply", str(src), "-o", str(dst), *gain, "--allow-loss", "overflow"]) == 0
+    assert "lossy output (--allow-loss)" in capsys.readouterr().err
+    _, counts, got = read_deep(dst)
+    assert (counts == 1).all() and np.isposinf(got["R"][5][0])
+    assert [got["R"][p][0] for p in range(16) if p != 5] == pytest.approx([0.6] * 15, rel=1e-3)
+    assert [got["Z"][p][0] for p in range(16)] == [float(p) for p in range(16)]
