@@ -48,7 +48,9 @@ Source = Annotated[str, Query(alias="from", max_length=200, description="old ill
 Target = Annotated[str, Query(alias="to", max_length=200, description="new illuminant, same forms")]
 
 
-def relight_request(source, target, space, method, input_space, coefficients, alpha, blend, config=None):
+def relight_request(
+    source, target, space, method, input_space, coefficients, alpha, blend, config=None, allow_loss=None
+):
     """The checked request of /v1/relight and /v1/ocio/export; a typed UsageError names the bad parameter."""
     if config is not None and not config.startswith("ocio://"):  # a built-in config, never a server file
         raise Problem("bad-parameter", "config takes an ocio:// URI of a built-in OCIO config, not a file")
@@ -62,6 +64,7 @@ def relight_request(source, target, space, method, input_space, coefficients, al
         alpha=parse_rgb(alpha, "alpha") if alpha is not None else None,
         blend=blend,
         config=config,
+        allow_loss=allow_loss or (),
     ).checked(files=False)
 
 
@@ -188,11 +191,22 @@ async def relight_endpoint(
         Literal["input", "half", "float"],
         Query(description="input (default: each channel as in the input), or half/float for every float channel"),
     ] = "input",
+    allow_loss: Annotated[
+        str | None,
+        Query(
+            max_length=200,
+            description="loss kinds the output may have, comma-separated, or all: alpha, channels, clip, overflow, "
+            "quantise (as relight apply --allow-loss); else such an output is refused (422 lossy-output). "
+            "What was lost is named in X-Relight-Warnings",
+        ),
+    ] = None,
 ):
     service = _service(request)
     deadline = time.monotonic() + service.limits.timeout_s
     service.authorise(request)
-    relight = await service.request(source, target, space, method, input_space, coefficients, alpha, blend, config)
+    relight = await service.request(
+        source, target, space, method, input_space, coefficients, alpha, blend, config, allow_loss
+    )
     with service.workers.admit():
         upload = Upload(service.root)
         try:

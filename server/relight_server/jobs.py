@@ -288,7 +288,7 @@ def relight_job(src: str, dst: str, expected_format: str, request: RelightReques
     recipe = relight_file(Task(0, src, dst), planner)
     if pixel_type:
         _convert_pixel_type(dst, pixel_type)
-    return {"warnings": list(recipe.warnings) if recipe is not None else []}
+    return {"warnings": [*recipe.warnings, *recipe.notes] if recipe is not None else []}
 
 
 # --- the OCIO export job ----------------------------------------------------------------------------

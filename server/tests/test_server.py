@@ -126,6 +126,24 @@ def test_png_in_png_out(server, tmp_path):
     assert_problem(server.post("/v1/relight?from=D65&to=A&format=input&pixel_type=half", path.read_bytes()), 400)
 
 
+def test_a_lossy_output_is_refused_unless_allowed_and_then_named(server, tmp_path):
+    # an sRGB PNG with white pixels, relit to a yellower light and written back as PNG: the whites go
+    # above 1 in red, which 8 bits cannot hold (relight apply refuses it the same way without --allow-loss)
+    path = tmp_path / "whites.png"
+    buf = oiio.ImageBuf(oiio.ImageSpec(8, 8, 3, "uint8"))
+    oiio.ImageBufAlgo.fill(buf, (0.4, 0.4, 0.4))
+    oiio.ImageBufAlgo.fill(buf, (1.0, 1.0, 1.0), roi=oiio.ROI(0, 8, 0, 2))
+    buf.write(str(path))
+    relight = "/v1/relight?from=D65&to=3200K&method=classical&format=input"
+    doc = assert_problem(server.post(relight, path.read_bytes()), 422, "25% of pixels clipped", kind="lossy-output")
+    assert "allow-loss clip" in doc["detail"]
+    code, headers, body = server.post(relight + "&allow_loss=clip", path.read_bytes())
+    assert code == 200 and body.startswith(b"\x89PNG"), body
+    assert "25% of pixels clipped" in {k.lower(): v for k, v in headers.items()}["x-relight-warnings"]
+    assert_problem(server.post(relight + "&allow_loss=everything", path.read_bytes()), 400, "unknown kind")
+    assert server.private_files() == []
+
+
 def test_listings_and_export(server):
     code, _, body = server.get("/v1/methods")
     assert code == 200 and "bilinear" in [m["name"] for m in json.loads(body)]
