@@ -288,18 +288,25 @@ def kernel_model(sensors, bank, names, h):
     return model
 
 
+def split_training_lights():
+    """The RGB studies' split (seed 11): the training lights in halves A and B, 400 pairs of A to fit on
+    and 800 pairs of B to validate on."""
+    rng = np.random.default_rng(11)
+    names = list(training.training_lights(CMFS))
+    half = rng.random(len(names)) < 0.5
+    a = [n for n, h in zip(names, half, strict=True) if h]
+    b = [n for n, h in zip(names, half, strict=True) if not h]
+    return a, b, _pairs(a, 400, rng), _pairs(b, 800, rng)
+
+
 def rgb_study(ws, rows, only_bilinear: bool = False) -> None:
     import colour
 
     import relight
 
     bank = Bank(ws, training.measured_reflectances(CMFS))
-    rng = np.random.default_rng(11)
-    names = list(training.training_lights(CMFS))
-    half = rng.random(len(names)) < 0.5
-    a = [n for n, h in zip(names, half, strict=True) if h]
-    b = [n for n, h in zip(names, half, strict=True) if not h]
-    train, val = bank.stack(_pairs(a, 400, rng)), bank.stack(_pairs(b, 800, rng))
+    a, b, train_pairs, val_pairs = split_training_lights()
+    train, val = bank.stack(train_pairs), bank.stack(val_pairs)
     ev = Bank(ws, data.evaluation_reflectances()).stack(data.relight_pairs())
     print(
         f"\nRGB-only methods: fitted on 400 pairs of {len(a)} training lights, validated on 800 pairs of the other "
@@ -366,12 +373,8 @@ def auto_study(ws, rows) -> None:
     from relight.methods import auto, learned_bilinear
 
     bank = Bank(ws, training.measured_reflectances(CMFS))
-    rng = np.random.default_rng(11)
-    names = list(training.training_lights(CMFS))
-    half = rng.random(len(names)) < 0.5
-    a = [n for n, h in zip(names, half, strict=True) if h]
-    b = [n for n, h in zip(names, half, strict=True) if not h]
-    train, val_pairs = bank.stack(_pairs(a, 400, rng)), _pairs(b, 800, rng)
+    a, b, train_pairs, val_pairs = split_training_lights()
+    train = bank.stack(train_pairs)
     computed = relight.coefficients(ws.name).K
     bil = bilinear_model(ws)
     coherent = lambda p, s, t: bil(learned_bilinear.coherent(p, computed).ravel(), s, t)  # noqa: E731
@@ -392,7 +395,7 @@ def auto_study(ws, rows) -> None:
         pack = bank.stack(pairs)
         return {n: score(m, p, pack).reshape(len(pairs), -1) for n, (m, p) in candidates.items()}
 
-    uv_of = {n: uv(bank.white[n]) for n in names}
+    uv_of = {n: uv(bank.white[n]) for n in (*a, *b)}
     uv_a = np.stack([uv_of[n] for n in a])
     near = []
     for s, t in val_pairs:  # auto.neighbour_errors' rule: both lights' u'v' distances summed, over A x A
