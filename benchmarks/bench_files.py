@@ -21,7 +21,8 @@ Timed, interleaved (tool order reverses every round), each a fresh process:
 - the same with `--no-fsync` (what the two fsyncs cost);
 - `ocioconvert --bitdepth half|float --lut relight.clf IN OUT`;
 - `oiiotool IN --ccmatrix M -o OUT`.
-Neither oiiotool nor ocioconvert syncs its output. Python children run from compiled bytecode, as an
+ocioconvert and oiiotool are their own executables, not the Python scripts pip's wheels put on PATH
+(:func:`native`). Neither oiiotool nor ocioconvert syncs its output. Python children run from compiled bytecode, as an
 installed package does (PYTHONPYCACHEPREFIX in the work folder; the checkout is editable and this
 environment may forbid writing bytecode). Peak memory is each child's resident high-water mark (GNU
 time %M), against the decoded image (3840*2160*3 float32). The load average is printed before and after:
@@ -155,13 +156,35 @@ def export_clf(folder: Path) -> Path:
     return out / "bench.clf"
 
 
-def ocioconvert_argv(src: Path, dst: Path, clf: Path, ptype: str) -> list[str]:
-    return ["ocioconvert", "--bitdepth", ptype, "--lut", str(clf), str(src), str(dst)]
+def native(tool: str, package: str) -> str:
+    """The tool's own executable. pip's OpenColorIO and OpenImageIO wheels put a Python script on PATH that
+    starts Python, imports the package and runs the package's ``bin/TOOL`` in a child process: about 0.1 s
+    more per run (the fixed-cost table times both). The peers are timed as their own executables, what a
+    studio's build of either is."""
+    import importlib.util
+
+    found = shutil.which(tool) or tool
+    try:
+        with open(found, "rb") as f:
+            script = f.read(2) == b"#!"
+    except OSError:
+        script = False
+    spec = importlib.util.find_spec(package)
+    binary = Path(spec.origin).parent / "bin" / tool if spec and spec.origin else None
+    return str(binary) if script and binary is not None and os.access(binary, os.X_OK) else found
+
+
+OCIOCONVERT = native("ocioconvert", "PyOpenColorIO")
+OIIOTOOL = native("oiiotool", "OpenImageIO")
+
+
+def ocioconvert_argv(src: Path, dst: Path, clf: Path, ptype: str, exe: str = OCIOCONVERT) -> list[str]:
+    return [exe, "--bitdepth", ptype, "--lut", str(clf), str(src), str(dst)]
 
 
 def oiio_argv(src: Path, dst: Path, m) -> list[str]:
     values = ",".join(repr(float(v)) for v in m.T.ravel())  # --ccmatrix: row vectors, so M transposed
-    return ["oiiotool", str(src), "--ccmatrix", values, "-o", str(dst)]
+    return [OIIOTOOL, str(src), "--ccmatrix", values, "-o", str(dst)]
 
 
 def tool_argv(tool: str, src: Path, dst: Path, frame: str, m, clf: Path) -> list[str]:
@@ -401,7 +424,7 @@ def main() -> int:
         m = relight_matrix()
         clf = export_clf(folder)
         decoded = W * H * 3 * 4
-        oiio_version = subprocess.run(["oiiotool", "--version"], capture_output=True, text=True).stdout.strip()
+        oiio_version = subprocess.run([OIIOTOOL, "--version"], capture_output=True, text=True).stdout.strip()
         print(
             f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical cores, "
             f"Python {platform.python_version()}, numpy {np.__version__}, OpenImageIO {oiio.__version__}, "
@@ -416,6 +439,7 @@ def main() -> int:
             ["git", "-C", str(Path(__file__).parent), "describe", "--always", "--dirty"], capture_output=True, text=True
         )
         print(f"relight: {shutil.which('relight')} (git {git.stdout.strip() or 'unknown'})")
+        print(f"ocioconvert: {OCIOCONVERT}; oiiotool: {OIIOTOOL}")
         print("Matrix (column vectors):", np.array2string(m, precision=6, separator=", ").replace("\n", ""))
         for note in verify(paths, folder, m, clf):  # also the warm-up: bytecode compiled, files cached
             print("check:", note)
@@ -427,7 +451,8 @@ def main() -> int:
         runs = {f: {t: [] for t in TOOLS} for f in FRAMES}
         rss = {f: {t: [] for t in TOOLS} for f in FRAMES}
         floor = "python -c 'import numpy, OpenImageIO' (the start-up floor)"
-        fixed = {"relight apply, 16x16 frame": ([], []), "ocioconvert, 16x16 frame": ([], []), floor: ([], [])}
+        wrapped = "ocioconvert through the script on PATH, 16x16 frame"
+        fixed = {name: ([], []) for name in ("relight apply, 16x16 frame", "ocioconvert, 16x16 frame", wrapped, floor)}
         phases = {f: [] for f in FRAMES}
         for rep in range(args.repeats):
             for frame in FRAMES:
@@ -444,6 +469,7 @@ def main() -> int:
             for name, argv in (
                 ("relight apply, 16x16 frame", cli_argv(tiny, folder / "tiny_out.exr")),  # replaced each time
                 ("ocioconvert, 16x16 frame", ocioconvert_argv(tiny, folder / "tiny_out.exr", clf, "half")),
+                (wrapped, ocioconvert_argv(tiny, folder / "tiny_out.exr", clf, "half", shutil.which("ocioconvert") or OCIOCONVERT)),
                 (floor, [sys.executable, "-c", "import numpy, OpenImageIO"]),
             ):
                 wall, peak, _ = run_child(argv)

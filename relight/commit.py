@@ -21,7 +21,6 @@ import contextlib
 import errno
 import os
 import re
-import secrets
 import stat
 import threading
 import time
@@ -93,11 +92,21 @@ def _link_new(tmp: Path, path: Path) -> None:
         tmp.unlink()
 
 
-def commit(path: Path, overwrite: bool, write, *, expected: int | None = None, stall: float | None = None) -> None:
+def commit(
+    path: Path,
+    overwrite: bool,
+    write,
+    *,
+    expected: int | None = None,
+    stall: float | None = None,
+    on_written=None,
+) -> None:
     """Call ``write(tmp)`` for a temporary file beside ``path``, sync it, then rename it to ``path``.
 
     Same folder, so the rename is atomic; same extension, for tools that look at it. Any error, the
-    caller's included, removes the temporary file and leaves ``path`` as it was.
+    caller's included, removes the temporary file and leaves ``path`` as it was. ``on_written(tmp)``, when
+    given, is called with the finished file while a thread of its own syncs it (the manifest's checksum
+    reads the file from memory while the disk is written): what it raises fails the commit.
 
     A write that cannot complete fails within seconds with the system's reason: ``expected`` (bytes,
     e.g. the input's size) is checked against the free space first; ``write`` runs on a thread of its own
@@ -105,10 +114,11 @@ def commit(path: Path, overwrite: bool, write, *, expected: int | None = None, s
     (:data:`WRITE_STALL_S`); a writer's failure on a full file system is reported as "No space left on
     device" (OpenImageIO says only "File output failed").
     """
-    tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
+    # os.urandom, as secrets.token_hex is, without importing secrets (hmac, OpenSSL: 6 ms of every run)
+    tmp = path.with_name(f".{path.stem}.{os.urandom(4).hex()}.tmp{path.suffix}")
     try:
         _check_room(path, expected)
-        _commit_steps(path, tmp, overwrite, write, WRITE_STALL_S if stall is None else stall)
+        _commit_steps(path, tmp, overwrite, write, WRITE_STALL_S if stall is None else stall, on_written)
     except BaseException:
         with contextlib.suppress(OSError):  # a name too long to create cannot be removed either: keep the error
             tmp.unlink(missing_ok=True)
@@ -207,7 +217,39 @@ def _bounded(path: Path, tmp: Path, write, stall: float) -> None:
         raise failure[0]
 
 
-def _commit_steps(path: Path, tmp: Path, overwrite: bool, write, stall: float) -> None:
+def _synced(tmp: Path, sync: bool, on_written) -> None:
+    """Sync ``tmp`` (when ``sync``) and call ``on_written(tmp)``, the two at once: one waits on the disk,
+    the other reads the file from memory."""
+    if on_written is None or not sync:
+        if sync:
+            _fsync(tmp)
+        if on_written is not None:
+            on_written(tmp)
+        return
+    failure: list[OSError] = []
+
+    def run() -> None:
+        try:
+            _fsync(tmp)
+        except OSError as exc:  # handed to the caller's thread
+            failure.append(exc)
+
+    syncer = threading.Thread(target=run, name="relight-fsync", daemon=True)
+    try:
+        syncer.start()
+    except RuntimeError:  # no thread to spare (a worker's address-space limit): one after the other
+        _fsync(tmp)
+        on_written(tmp)
+        return
+    try:
+        on_written(tmp)
+    finally:
+        syncer.join()
+    if failure:
+        raise failure[0]
+
+
+def _commit_steps(path: Path, tmp: Path, overwrite: bool, write, stall: float, on_written=None) -> None:
     try:
         try:
             _bounded(path, tmp, write, stall)
@@ -219,8 +261,7 @@ def _commit_steps(path: Path, tmp: Path, overwrite: bool, write, stall: float) -
         if path.exists():  # keep the replaced file's permissions
             os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
         sync = durable()
-        if sync:
-            _fsync(tmp)
+        _synced(tmp, sync, on_written)
         if overwrite:
             os.replace(tmp, path)
         else:

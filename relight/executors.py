@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 from .errors import OutputExists, RelightError, ServiceFault, UsageError, WorkerDied, describe, safe_text
 from .frames import Task
-from .manifest import file_checksum, params_digest
+from .manifest import checksum_soon, file_checksum, params_digest
 from .pipeline import Planner, relight_file
 from .pool import WorkerPool, thread_environment
 from .request import RelightRequest
@@ -140,15 +140,24 @@ def process_frame(job: Job, planner: Planner | None = None) -> Result:
     start = time.perf_counter()
     known = len(planner.created)
     try:
-        recipe = relight_file(task, planner, overwrite=job.overwrite, make_folders=job.make_folders)
-        record = None
+        record, written = None, {}
+        # The manifest's checksums overlap the frame: the input's is read while the frame is relit, the
+        # output's while it is synced (on a 4K frame they cost as much as the fsync, a tenth of the frame).
+        input_checksum = checksum_soon(task.source) if job.record else None
+        recipe = relight_file(
+            task,
+            planner,
+            overwrite=job.overwrite,
+            make_folders=job.make_folders,
+            on_written=(lambda tmp: written.update(file_checksum(tmp))) if job.record else None,
+        )
         if job.record:
             record = {
                 "frame": task.frame,
                 "input": os.path.abspath(task.source),
-                "input_checksum": file_checksum(task.source),
+                "input_checksum": input_checksum(),
                 "params": params_digest(job.settings, recipe),
-                "output_checksum": file_checksum(task.output),
+                "output_checksum": written,
                 "seconds": round(time.perf_counter() - start, 4),
             }
     except UsageError as exc:

@@ -194,7 +194,7 @@ def _watch(spec, idx, watch):
     return watch if any(formats[i] == "half" for i in idx) else None
 
 
-def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite, tags, attributes, allow):
+def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite, tags, attributes, allow, on_written):
     """A file of deep parts only, through OpenImageIO's deep API (compact, each channel in its type)."""
     from .outputs import Overflow, verdict
 
@@ -235,7 +235,7 @@ def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite,
         finally:
             out.close()
 
-    commit(path, overwrite, write, expected=src.stat().st_size)
+    commit(path, overwrite, write, expected=src.stat().st_size, on_written=on_written)
     return note
 
 
@@ -249,6 +249,7 @@ def relight_file(
     tags: list | None = None,
     attributes: dict | None = None,
     allow=(),
+    on_written=None,
 ) -> str | None:
     """Relight the EXR ``src`` into ``dst``, atomically: through OpenImageIO's deep API when every part
     is deep, else through the OpenEXR bindings.
@@ -260,7 +261,7 @@ def relight_file(
     Only for files :func:`handles` accepts. Raises what :func:`relight.io.write_image` raises for
     ``dst``, :class:`~relight.errors.InputError` for a ``src`` the bindings cannot read. Half colour relit
     past 65504 is a loss (:mod:`relight.outputs`): refused unless ``allow`` has ``overflow``; returns the
-    note naming it, or None.
+    note naming it, or None. ``on_written`` goes to :func:`relight.commit.commit`.
     """
     from .commit import commit, exists_error
     from .outputs import Overflow, verdict
@@ -270,7 +271,7 @@ def relight_file(
         raise exists_error(path, src)
     tags = [None] * len(specs) if tags is None else tags
     if all(spec.deep for spec in specs):
-        return _relight_all_deep(src, path, specs, work, overwrite, tags, attributes, allow)
+        return _relight_all_deep(src, path, specs, work, overwrite, tags, attributes, allow, on_written)
     exr, watch = _read_bindings(src), Overflow()
     if len(exr.parts) != len(specs):
         raise InputError(f"{src}: the OpenEXR library reads {len(exr.parts)} parts, OpenImageIO {len(specs)}")
@@ -293,5 +294,5 @@ def relight_file(
             except (RuntimeError, ValueError, TypeError) as exc:
                 raise WriteError(f"{path}: the OpenEXR library cannot write it: {safe_text(exc, limit=300)}") from None
 
-    commit(path, overwrite, write, expected=src.stat().st_size)
+    commit(path, overwrite, write, expected=src.stat().st_size, on_written=on_written)
     return note

@@ -335,6 +335,7 @@ def write_image(
     overwrite: bool = False,
     color_interop_id=None,
     attributes: dict | None = None,
+    on_written=None,
 ) -> None:
     """Write every part of ``image`` to ``path``, atomically.
 
@@ -359,6 +360,8 @@ def write_image(
         as it was (a part nothing was relit in, or one whose space is its own chromaticities).
     attributes : dict, optional
         Extra attributes for every part, e.g. ``{"relight:method": "bilinear"}``.
+    on_written : callable, optional
+        Called with the finished temporary file while it is synced (:func:`relight.commit.commit`).
 
     Raises
     ------
@@ -394,7 +397,11 @@ def write_image(
         if part.subimage in mipmapped and not spec.getattribute("textureformat"):
             spec.attribute("textureformat", "Plain Texture")  # OIIO's EXR writer adds MIP levels only then
     expected = max(0, file_size(Path(image.path)))  # the input's size: what the output is expected to take
-    commit(through_links(path), overwrite, lambda tmp: _write_file(tmp, path, image, specs), expected=expected)
+
+    def write(tmp: Path) -> None:
+        _write_file(tmp, path, image, specs)
+
+    commit(through_links(path), overwrite, write, expected=expected, on_written=on_written)
 
 
 def read_header(path: str | os.PathLike) -> tuple[str, list]:

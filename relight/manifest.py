@@ -11,10 +11,10 @@ Nothing heavy is imported at module level: ``relight --help`` must stay instant.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import re
+import threading
 from pathlib import Path
 
 from .errors import UsageError
@@ -25,6 +25,7 @@ from .request import RelightRequest
 __all__ = [
     "MANIFEST_NAME",
     "Manifest",
+    "checksum_soon",
     "file_checksum",
     "params_digest",
     "remove_stale_temporaries",
@@ -45,6 +46,8 @@ HASH = "xxh3_128"
 
 def _digest(path, algorithm: str = HASH) -> str:
     if algorithm == "blake2b":
+        import hashlib
+
         h = hashlib.blake2b(digest_size=16)
     else:
         import xxhash
@@ -62,6 +65,26 @@ def file_checksum(path) -> dict:
     """Size, mtime (ns) and an XXH3-128 of the file's bytes."""
     st = os.stat(path)
     return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, HASH: _digest(path)}
+
+
+def checksum_soon(path):
+    """Start :func:`file_checksum` of ``path`` on a thread of its own (a frame's input, read while the frame
+    is relit); returns a function that waits for it and returns it, or raises what it raised."""
+    from concurrent.futures import Future
+
+    future: Future = Future()
+
+    def run() -> None:
+        try:
+            future.set_result(file_checksum(path))
+        except BaseException as exc:  # handed to the caller's thread
+            future.set_exception(exc)
+
+    try:
+        threading.Thread(target=run, name="relight-checksum", daemon=True).start()
+    except RuntimeError:  # no thread to spare (a worker's address-space limit): now, here
+        run()
+    return future.result
 
 
 def same_file(path, recorded: dict | None) -> bool:
@@ -96,6 +119,8 @@ def params_digest(settings: RelightRequest, recipe: Recipe | None) -> str:
         what["interop"] = recipe.interop
         what["attributes"] = recipe.attributes
     text = json.dumps(what, sort_keys=True, default=str)
+    import hashlib  # here: OpenSSL's start is paid by a batch, not by every `relight apply`
+
     return hashlib.blake2b(text.encode(), digest_size=16).hexdigest()
 
 

@@ -308,7 +308,9 @@ def probe(path: str, planner: Planner) -> None:
         inp.close()
 
 
-def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False) -> Recipe:
+def relight_file(
+    task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False, on_written=None
+) -> Recipe:
     """Read ``task.source``, relight the colour layers of every part, write ``task.output`` atomically.
 
     Returns the recipe of the first relit part (what the manifest's parameter digest is made from), with
@@ -317,7 +319,8 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
     A single-part scanline EXR relit by one matrix into an EXR is streamed band by band
     (:func:`relight.stream.stream_image`); anything else is read whole, relit part by part, converted for the
     output's format (:func:`relight.outputs.convert`: refused when it would lose data unless allowed) and
-    written back. Each part is relit in its own colour space.
+    written back. Each part is relit in its own colour space. ``on_written(tmp)`` is called with the
+    finished file while it is synced (:func:`relight.commit.commit`; the manifest's output checksum).
     """
     from . import exr
     from .io import output_format, read_header, read_image, write_image
@@ -345,7 +348,15 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
         first = next(job[0] for job in work if job)
         tags = [job[0].interop if job else None for job in work]
         note = exr.relight_file(
-            task.source, output, specs, work, overwrite=overwrite, tags=tags, attributes=first.attributes, allow=allow
+            task.source,
+            output,
+            specs,
+            work,
+            overwrite=overwrite,
+            tags=tags,
+            attributes=first.attributes,
+            allow=allow,
+            on_written=on_written,
         )
         return dataclasses.replace(first, notes=(note,)) if note else first
     if streamable(format_name, specs) and out_format == format_name:
@@ -372,6 +383,7 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
                 color_interop_id=recipe.interop,
                 attributes=recipe.attributes,
                 finish=before_commit,
+                on_written=on_written,
             )
             return dataclasses.replace(recipe, notes=tuple(notes)) if notes[0] else recipe
     image = read_image(task.source, require_colour=False)
@@ -391,7 +403,14 @@ def relight_file(task: Task, planner: Planner, *, overwrite: bool = False, make_
         spaces.append(space)
     done = convert(image, out_format, tags=tags, spaces=spaces, path=task.output, allow=allow, config=planner.config)
     # write_image writes through a link itself, with the writer the link's own name asks for
-    write_image(task.output, done.image, overwrite=overwrite, color_interop_id=done.tags, attributes=first.attributes)
+    write_image(
+        task.output,
+        done.image,
+        overwrite=overwrite,
+        color_interop_id=done.tags,
+        attributes=first.attributes,
+        on_written=on_written,
+    )
     return dataclasses.replace(first, notes=(done.note,)) if done.note else first
 
 

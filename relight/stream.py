@@ -50,6 +50,7 @@ def stream_image(
     attributes: dict | None = None,
     rows: int | None = None,
     finish=None,
+    on_written=None,
 ) -> None:
     """Read ``src`` a band of scanlines at a time, call ``band_fn(pixels)`` on each (rows, W, C) float32
     band to change it in place, and write it to ``dst`` with :func:`write_image`'s metadata rules and
@@ -59,7 +60,8 @@ def stream_image(
     decoded and relit while the one before is encoded and written (OpenImageIO lets go of the GIL), and
     only two bands are held, never the image. ``rows`` defaults to :func:`_band_rows`. ``finish()``, when
     given, is called once every band is written and before the file is committed: what it raises leaves
-    nothing behind (the output policy's verdict on what the bands lost).
+    nothing behind (the output policy's verdict on what the bands lost). ``on_written`` goes to
+    :func:`relight.commit.commit`.
 
     Raises what :func:`read_image` (for ``src``) and :func:`write_image` (for ``dst``) raise.
     """
@@ -86,7 +88,7 @@ def stream_image(
                 out.close()
 
         with _decoding(src):
-            commit(path, overwrite, write, expected=src.stat().st_size)
+            commit(path, overwrite, write, expected=src.stat().st_size, on_written=on_written)
     except WriteError as exc:
         if getattr(exc, "writer_alive", False):  # a writer given up may still read: leave its input open
             inp = None

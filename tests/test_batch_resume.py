@@ -227,6 +227,57 @@ def test_checksums_are_xxh3_and_an_earlier_versions_blake2b_is_still_read(tmp_pa
     assert not manifest.same_file(f, touched) and not manifest.same_file(f, earlier)
 
 
+def _frame(path, kind, rng):
+    """One input of a kind each writer of relight handles: a scanline EXR (streamed), a tiled one (read and
+    written whole by OpenImageIO), one with exact 32-bit IDs (the OpenEXR bindings), a deep one."""
+    import OpenEXR
+
+    if kind == "ids":
+        channels = {c: rng.random((8, 8), dtype=np.float32) for c in "RGB"}
+        channels["id"] = rng.integers(2**24, 2**32, size=(8, 8), dtype=np.uint64).astype(np.uint32)
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION}, channels).write(str(path))
+        return
+    spec = oiio.ImageSpec(8, 8, 3, "half")
+    if kind == "deep":
+        spec.deep = True
+        deep = oiio.DeepData()
+        deep.init(spec)
+        for pixel in range(64):
+            deep.set_samples(pixel, pixel % 3)
+            for sample in range(pixel % 3):
+                for c in range(3):
+                    deep.set_deep_value(pixel, c, sample, float(rng.random() * 4))
+        out = oiio.ImageOutput.create(str(path))
+        assert out.open(str(path), spec) and out.write_deep_image(deep) and out.close()
+        return
+    if kind == "tiled":
+        spec.tile_width = spec.tile_height = 16
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec) and out.write_image(rng.random((8, 8, 3), dtype=np.float32)) and out.close()
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+@pytest.mark.parametrize("kind", ["streamed", "tiled", "ids", "deep"])
+def test_the_manifest_records_the_checksums_of_each_input_and_output_as_written(tmp_path, kind, jobs, capsys):
+    """The checksums are taken beside the relight (the input's on a thread, the output's while it is synced),
+    through every writer: each must be the file's own."""
+    from relight.manifest import file_checksum
+
+    rng = np.random.default_rng(7)
+    (tmp_path / "in").mkdir()
+    for f in (1001, 1002):
+        _frame(tmp_path / "in" / f"plate.{f}.exr", kind, rng)
+    out = tmp_path / "out"
+    assert apply(tmp_path / "in", out, "-q", "--jobs", jobs, capsys=capsys)[0] == 0
+    records = [r for r in manifest_lines(out) if "output" in r]
+    assert sorted(r["frame"] for r in records) == [1001, 1002]
+    for r in records:
+        assert r["input_checksum"] == file_checksum(tmp_path / "in" / f"plate.{r['frame']}.exr")
+        assert r["output_checksum"] == file_checksum(out / r["output"])
+    code, err = apply(tmp_path / "in", out, capsys=capsys)  # and a rerun finds both done
+    assert code == 0 and "0 done, 0 failed, 0 skipped, 2 skipped (done)" in err[-1], err
+
+
 def test_a_changed_input_or_parameters_are_redone(shot, plates, tmp_path, capsys):
     out = tmp_path / "out"
     assert apply(plates, out, "-q", capsys=capsys)[0] == 0

@@ -136,3 +136,42 @@ def test_kill_9_mid_write_then_the_rerun_removes_the_temporary(tmp_path, capsys)
     assert len(left) == 1 and left[0].startswith(".out.") and left[0].endswith(".tmp.exr")  # what kill -9 leaves
     assert apply(capsys, *args[1:]) == (0, [])  # the same command again
     assert names(tmp_path) == ["in.exr", "out.exr"]
+
+
+@pytest.mark.parametrize("durable", [True, False], ids=["synced", "no-fsync"])
+def test_on_written_sees_the_finished_file_before_the_rename_and_its_error_leaves_nothing(
+    tmp_path, monkeypatch, durable
+):
+    """commit's ``on_written`` (the manifest's checksum) runs on the complete temporary file while another
+    thread syncs it; an error it raises fails the commit: no output, no temporary file."""
+    import threading
+
+    from relight import commit
+
+    monkeypatch.setenv("RELIGHT_NO_FSYNC", "" if durable else "1")
+    synced = []
+    real = commit._fsync
+
+    def recorded(path, **kwargs):
+        synced.append((path, threading.current_thread().name))
+        return real(path, **kwargs)
+
+    monkeypatch.setattr(commit, "_fsync", recorded)
+    out, seen = tmp_path / "o.bin", []
+
+    def on_written(tmp):
+        seen.append((tmp.read_bytes(), out.exists()))
+
+    commit.commit(out, False, lambda tmp: tmp.write_bytes(b"frame"), on_written=on_written)
+    assert seen == [(b"frame", False)] and out.read_bytes() == b"frame"
+    files = [(p.name.startswith(".o."), name) for p, name in synced if p != tmp_path]
+    assert files == ([(True, "relight-fsync")] if durable else [])  # the file synced on a thread of its own
+
+    def fails(tmp):
+        raise OSError(5, "Input/output error")
+
+    from relight.errors import WriteError
+
+    with pytest.raises(WriteError, match=r"p\.bin: Input/output error"):  # named as the output, as any write error
+        commit.commit(tmp_path / "p.bin", False, lambda tmp: tmp.write_bytes(b"frame"), on_written=fails)
+    assert names(tmp_path) == ["o.bin"]

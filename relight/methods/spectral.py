@@ -26,7 +26,6 @@ colour-science is imported inside the functions that use it (``import relight`` 
 from __future__ import annotations
 
 import functools
-import hashlib
 
 import numpy as np
 
@@ -121,6 +120,8 @@ def _need_spds(name: str, source, target) -> None:
 
 def spd_key(light, space, cmfs: str) -> tuple:
     """A hashable key of a light's SPD on the observer's grid, with the working space and observer."""
+    import hashlib  # here: OpenSSL's start is 5 ms of every `relight apply` that never needs an SPD
+
     digest = hashlib.sha1(np.ascontiguousarray(light_on_grid(light, cmfs)).tobytes()).hexdigest()
     return digest, space.name, np.ascontiguousarray(space.rgb_to_xyz, float).tobytes(), resolve_cmfs(cmfs)
 
