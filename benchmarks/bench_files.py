@@ -2,7 +2,7 @@
 --ccmatrix` on 3840x2160 RGB EXRs, half and float, uncompressed, ZIP and PIZ.
 
     python benchmarks/bench_files.py [--repeats 5] [--workdir DIR] [--phases] [--streaming] [--deep]
-        [--sequence N [--only-sequence]]
+        [--sequence N] [--studies-only]
 
 The frame is the bundled example photograph (relight/data/examples/MtTamWest.exr) cropped to 16:9 and
 upscaled to 3840x2160 (OIIO's default resize filter), with 1% multiplicative Gaussian grain (seed 2004)
@@ -28,7 +28,8 @@ environment may forbid writing bytecode). Peak memory is each child's resident h
 time %M), against the decoded image (3840*2160*3 float32). The load average is printed before and after:
 compare only runs made on a quiet machine. With --phases, a child also times the steps of the
 whole-image path (files that cannot be streamed: tiled, multi-part) in a fresh process; with
---streaming, one process times relight.stream.stream_image's band sizes and pipelining against a serial loop;
+--streaming, one process times relight.stream.stream_image's band sizes and pipelining against a serial loop,
+and two ways to relight half frames faster (half bands converted by numpy, half bands through OCIO);
 with --deep, relight apply relights a 1920x1080 deep file (about 3.1 million samples); with --sequence N,
 an N-frame shot is relit as a pipeline runs it: relight and oiiotool once over the sequence, ocioconvert
 once per frame (it takes one file).
@@ -242,10 +243,10 @@ def streaming_study(paths: dict, folder: Path, m, repeats: int) -> None:
 
     from relight import commit as rcommit
     from relight import stream as rstream
-    from relight.operators import apply_matrix_to_channels
+    from relight.pipeline import apply_to_channels
 
     def relight(band):
-        apply_matrix_to_channels(band, [0, 1, 2], m)
+        apply_to_channels(band, [0, 1, 2], m)
 
     def serial(src, dst, rows):
         inp = oiio.ImageInput.open(str(src))
@@ -299,6 +300,104 @@ def streaming_study(paths: dict, folder: Path, m, repeats: int) -> None:
                 costs[k].append(time.perf_counter() - t)
             out.unlink()
         print(f"| {frame} | {median(costs[0]):.3f} | {median(costs[1]):.3f} |")
+
+
+def pipelined(src: Path, dst: Path, read_type: str, relight_band, rows: int = 64) -> tuple[float, float]:
+    """stream_image's loop on its own (band k + 1 read and relit while a thread writes band k), bands read as
+    ``read_type`` and written as ``relight_band`` returns them; (wall s, s the writer thread spent writing)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(src))
+    spec = oiio.ImageSpec(inp.spec())
+    out = oiio.ImageOutput.create(str(dst))
+    out.open(str(dst), spec, "Create")
+    writing = [0.0]
+
+    def put(y, end, band):
+        t = time.perf_counter()
+        out.write_scanlines(y, end, 0, band)
+        writing[0] += time.perf_counter() - t
+
+    t = time.perf_counter()
+    with ThreadPoolExecutor(1) as encoder:
+        pending = None
+        for y in range(0, spec.height, rows):
+            end = min(y + rows, spec.height)
+            band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, read_type)
+            band = relight_band(band.reshape(end - y, spec.width, -1))
+            if pending is not None:
+                pending.result()
+            pending = encoder.submit(put, y, end, band)
+        pending.result()
+    out.close()
+    inp.close()
+    return time.perf_counter() - t, writing[0]
+
+
+def half_band_study(paths: dict, folder: Path, m, repeats: int) -> None:
+    """Two ways to relight half frames faster, against relight's float bands, in one process: half bands
+    converted by numpy around relight's product, and half bands through OCIO's CPU processor (half in, half
+    out, the matrix fused with the conversions); with how many values each writes that relight's does not."""
+    import numpy as np
+    import OpenImageIO as oiio
+    import PyOpenColorIO as ocio
+
+    from relight.pipeline import apply_to_channels
+
+    m44 = np.eye(4)
+    m44[:3, :3] = m
+    processor = ocio.Config.CreateRaw().getProcessor(ocio.MatrixTransform(m44.ravel().tolist()))
+    cpu = processor.getOptimizedCPUProcessor(ocio.BIT_DEPTH_F16, ocio.BIT_DEPTH_F16, ocio.OPTIMIZATION_DEFAULT)
+
+    def floats(band):
+        apply_to_channels(band, [0, 1, 2], m)
+        return band
+
+    def numpy_half(band):
+        f = band.astype(np.float32)
+        apply_to_channels(f, [0, 1, 2], m)
+        return f.astype(np.float16)
+
+    def ocio_half(band):
+        h, w, n = band.shape
+        out = np.empty_like(band)
+        desc = [ocio.PackedImageDesc(a, w, h, n, ocio.BIT_DEPTH_F16, 2, 2 * n, 2 * n * w) for a in (band, out)]
+        cpu.apply(*desc)
+        return out
+
+    def bits(path):
+        inp = oiio.ImageInput.open(str(path))
+        try:
+            return inp.read_image(0, 0, 0, -1, "half").view(np.uint16)
+        finally:
+            inp.close()
+
+    variants = {"float bands (relight's)": ("float", floats), "half bands, numpy": ("half", numpy_half),
+                "half bands, OCIO": ("half", ocio_half)}  # fmt: skip
+    output = {name: folder / f"half_{k}.exr" for k, name in enumerate(variants)}
+    print()
+    print(f"Half frames in one process (median of {repeats} interleaved rounds: wall s, of which the writer thread "
+          "writing; values unlike relight's):")  # fmt: skip
+    print()
+    print("| frame | " + " | ".join(variants) + " |")
+    print("|---|" + "---:|" * len(variants))
+    for frame, src in paths.items():
+        if not frame.startswith("half"):
+            continue
+        times = {name: [] for name in variants}
+        for rep in range(repeats + 1):  # the first round warms up
+            for name in variants if rep % 2 == 0 else list(variants)[::-1]:
+                wall, writing = pipelined(src, output[name], *variants[name])
+                if rep:
+                    times[name].append((wall, writing))
+        reference = bits(output["float bands (relight's)"])
+        cells = []
+        for name, runs in times.items():
+            unlike = int(np.count_nonzero(bits(output[name]) != reference))
+            cells.append(f"{median([r[0] for r in runs]):.3f} ({median([r[1] for r in runs]):.3f}), {unlike}")
+        print(f"| {frame} | " + " | ".join(cells) + " |")
 
 
 def deep_study(folder: Path, width: int = 1920, height: int = 1080) -> None:
@@ -399,6 +498,17 @@ def tiny_frame(folder: Path) -> Path:
     return path
 
 
+def studies(args, paths: dict, folder: Path, m, clf: Path) -> None:
+    """The studies asked for beside (or, with --studies-only, instead of) the one-file rounds."""
+    if args.sequence:
+        sequence_study(paths, folder, m, clf, args.sequence, args.repeats)
+    if args.streaming:
+        streaming_study(paths, folder, m, args.repeats)
+        half_band_study(paths, folder, m, args.repeats)
+    if args.deep:
+        deep_study(folder)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -407,7 +517,7 @@ def main() -> int:
     ap.add_argument("--streaming", action="store_true", help="also compare band sizes and pipelining in-process")
     ap.add_argument("--deep", action="store_true", help="also time relight apply on a 1920x1080 deep EXR")
     ap.add_argument("--sequence", type=int, metavar="N", help="also time an N-frame shot (one relight process)")
-    ap.add_argument("--only-sequence", action="store_true", help="skip the one-file rounds (with --sequence)")
+    ap.add_argument("--studies-only", action="store_true", help="skip the one-file rounds: only the studies asked for")
     args = ap.parse_args()
 
     import numpy as np
@@ -444,8 +554,8 @@ def main() -> int:
         for note in verify(paths, folder, m, clf):  # also the warm-up: bytecode compiled, files cached
             print("check:", note)
 
-        if args.sequence and args.only_sequence:
-            sequence_study(paths, folder, m, clf, args.sequence, args.repeats)
+        if args.studies_only:
+            studies(args, paths, folder, m, clf)
             return 0
         base_wall, base_rss, _ = run_child([sys.executable, "-c", "import numpy, OpenImageIO, relight.cli"])
         runs = {f: {t: [] for t in TOOLS} for f in FRAMES}
@@ -520,12 +630,7 @@ def main() -> int:
         print(
             f"{ok}: peak RSS of relight apply <= {MEMORY_TARGET}x the decoded frame (worst {worst[3]:.2f}x, {worst[0]})"
         )
-        if args.sequence:
-            sequence_study(paths, folder, m, clf, args.sequence, args.repeats)
-        if args.streaming:
-            streaming_study(paths, folder, m, args.repeats)
-        if args.deep:
-            deep_study(folder)
+        studies(args, paths, folder, m, clf)
         if args.phases:
             print()
             print("Where the time goes on the whole-image path (phase child: a fresh process, medians, s):")
