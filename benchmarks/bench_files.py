@@ -562,6 +562,7 @@ def main() -> int:
         rss = {f: {t: [] for t in TOOLS} for f in FRAMES}
         floor = "python -c 'import numpy, OpenImageIO' (the start-up floor)"
         wrapped = "ocioconvert through the script on PATH, 16x16 frame"
+        script = shutil.which("ocioconvert") or OCIOCONVERT
         fixed = {name: ([], []) for name in ("relight apply, 16x16 frame", "ocioconvert, 16x16 frame", wrapped, floor)}
         phases = {f: [] for f in FRAMES}
         for rep in range(args.repeats):
@@ -579,7 +580,7 @@ def main() -> int:
             for name, argv in (
                 ("relight apply, 16x16 frame", cli_argv(tiny, folder / "tiny_out.exr")),  # replaced each time
                 ("ocioconvert, 16x16 frame", ocioconvert_argv(tiny, folder / "tiny_out.exr", clf, "half")),
-                (wrapped, ocioconvert_argv(tiny, folder / "tiny_out.exr", clf, "half", shutil.which("ocioconvert") or OCIOCONVERT)),
+                (wrapped, ocioconvert_argv(tiny, folder / "tiny_out.exr", clf, "half", script)),
                 (floor, [sys.executable, "-c", "import numpy, OpenImageIO"]),
             ):
                 wall, peak, _ = run_child(argv)
