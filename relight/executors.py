@@ -157,7 +157,7 @@ def process_frame(job: Job, planner: Planner | None = None) -> Result:
                 "input": os.path.abspath(task.source),
                 "input_checksum": input_checksum(),
                 "params": params_digest(job.settings, recipe),
-                "output_checksum": written,
+                "output_checksum": written or file_checksum(task.output),  # a writer that showed no file
                 "seconds": round(time.perf_counter() - start, 4),
             }
     except UsageError as exc:

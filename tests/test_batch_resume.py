@@ -278,6 +278,20 @@ def test_the_manifest_records_the_checksums_of_each_input_and_output_as_written(
     assert code == 0 and "0 done, 0 failed, 0 skipped, 2 skipped (done)" in err[-1], err
 
 
+@pytest.mark.parametrize("kind", ["streamed", "tiled", "ids", "deep"])
+def test_every_writer_shows_its_finished_file_while_it_is_synced(tmp_path, kind):
+    """relight_file's ``on_written`` (where the output's checksum overlaps the fsync) is called once by each
+    writer, with a temporary file that is byte for byte the output it becomes."""
+    from relight.frames import Task
+    from relight.pipeline import relight_file
+
+    _frame(tmp_path / "in.exr", kind, np.random.default_rng(3))
+    seen = []
+    task = Task(0, str(tmp_path / "in.exr"), str(tmp_path / "out.exr"))
+    relight_file(task, batch.Planner(batch.Settings(FROM, TO)), on_written=lambda tmp: seen.append(tmp.read_bytes()))
+    assert len(seen) == 1 and seen[0] == (tmp_path / "out.exr").read_bytes()
+
+
 def test_a_changed_input_or_parameters_are_redone(shot, plates, tmp_path, capsys):
     out = tmp_path / "out"
     assert apply(plates, out, "-q", capsys=capsys)[0] == 0
