@@ -218,14 +218,8 @@ def _bounded(path: Path, tmp: Path, write, stall: float) -> None:
 
 
 def _synced(tmp: Path, sync: bool, on_written) -> None:
-    """Sync ``tmp`` (when ``sync``) and call ``on_written(tmp)``, the two at once: one waits on the disk,
-    the other reads the file from memory."""
-    if on_written is None or not sync:
-        if sync:
-            _fsync(tmp)
-        if on_written is not None:
-            on_written(tmp)
-        return
+    """Sync ``tmp`` (when ``sync``) and call ``on_written(tmp)`` (when given), the two at once: one waits on
+    the disk, the other reads the file from memory."""
     failure: list[OSError] = []
 
     def run() -> None:
@@ -234,17 +228,20 @@ def _synced(tmp: Path, sync: bool, on_written) -> None:
         except OSError as exc:  # handed to the caller's thread
             failure.append(exc)
 
-    syncer = threading.Thread(target=run, name="relight-fsync", daemon=True)
+    syncer = threading.Thread(target=run, name="relight-fsync", daemon=True) if sync and on_written else None
     try:
-        syncer.start()
+        if syncer is not None:
+            syncer.start()
     except RuntimeError:  # no thread to spare (a worker's address-space limit): one after the other
+        syncer = None
+    if sync and syncer is None:
         _fsync(tmp)
-        on_written(tmp)
-        return
     try:
-        on_written(tmp)
+        if on_written is not None:
+            on_written(tmp)
     finally:
-        syncer.join()
+        if syncer is not None:
+            syncer.join()
     if failure:
         raise failure[0]
 
