@@ -1,9 +1,9 @@
-"""Frames/s of `relight apply` over a 2K EXR sequence: in process, the local pool (relight.pool), Dask.
+"""Frames/s of `relight apply` over a 2K EXR sequence: in process, the local pool (relight.batch.pool), Dask.
 
     python benchmarks/bench_batch.py [--frames 40] [--width 2048 --height 1080] [--folder /tmp/bench_batch]
 
 Each configuration relights the same generated sequence (half-float RGBA EXR, ZIP, noise-like content) into
-a fresh output folder through :func:`relight.batch.run`, with the manifest on (the default of a batch), and
+a fresh output folder through :func:`relight.batch.runner.run`, with the manifest on (the default of a batch), and
 prints a markdown table: elapsed seconds (including starting the pool or the cluster), frames/s, and the
 scheduler's per-frame overhead: worker-seconds per frame (elapsed x workers / frames) minus the time of one
 frame relit in process. Also: the cost of the manifest's checksum (XXH3-128) of one frame.
@@ -42,7 +42,8 @@ def make_sequence(folder, frames, width, height):
 
 
 def one_frame_seconds(pattern, out, settings, repeat=5):
-    from relight import frames, pipeline
+    from relight.batch import frames
+    from relight.files import pipeline
 
     todo, _ = frames.tasks([pattern], out + "/", "1001")
     planner = pipeline.Planner(settings)
@@ -57,7 +58,7 @@ def one_frame_seconds(pattern, out, settings, repeat=5):
 
 
 def hash_seconds(path, repeat=5):
-    from relight import manifest
+    from relight.batch import manifest
 
     times = []
     for _ in range(repeat):
@@ -68,8 +69,9 @@ def hash_seconds(path, repeat=5):
 
 
 def run_batch(pattern, out, settings, jobs, scheduler, count):
-    from relight import batch, frames
-    from relight.manifest import Manifest
+    from relight.batch import frames
+    from relight.batch import runner as batch
+    from relight.batch.manifest import Manifest
 
     shutil.rmtree(out, ignore_errors=True)
     todo, _ = frames.tasks([pattern], out + "/", f"1001-{1000 + count}")
@@ -88,7 +90,7 @@ def main():
     parser.add_argument("--no-dask", action="store_true")
     args = parser.parse_args()
 
-    from relight.pool import cores
+    from relight.batch.pool import cores
     from relight.request import RelightRequest
 
     settings = RelightRequest(source="D65", target="A")

@@ -28,7 +28,7 @@ environment may forbid writing bytecode). Peak memory is each child's resident h
 time %M), against the decoded image (3840*2160*3 float32). The load average is printed before and after:
 compare only runs made on a quiet machine. With --phases, a child also times the steps of the
 whole-image path (files that cannot be streamed: tiled, multi-part) in a fresh process; with
---streaming, one process times relight.stream.stream_image's band sizes and pipelining against a serial loop,
+--streaming, one process times relight.files.stream.stream_image's band sizes and pipelining against a serial loop,
 and two ways to relight half frames faster (half bands converted by numpy, half bands through OCIO);
 with --deep, relight apply relights a 1920x1080 deep file (about 3.1 million samples); with --sequence N,
 an N-frame shot is relit as a pipeline runs it: relight and oiiotool once over the sequence, ocioconvert
@@ -62,12 +62,13 @@ import json, sys, time
 t = [time.perf_counter()]
 import numpy, OpenImageIO
 t.append(time.perf_counter())
-from relight.batch import Planner, Settings
-from relight.io import colour_channel_groups, read_image, write_image
+from relight.files.pipeline import Planner
+from relight.request import RelightRequest
+from relight.files.io import colour_channel_groups, read_image, write_image
 t.append(time.perf_counter())
 image = read_image(sys.argv[1])
 t.append(time.perf_counter())
-planner = Planner(Settings(sys.argv[3], sys.argv[4]))
+planner = Planner(RelightRequest(sys.argv[3], sys.argv[4]))
 space, reason = planner.space_of(image.parts[0].spec, image.format_name, sys.argv[1])
 recipe = planner.recipe(space, reason, image.parts[0].pixels.shape[:2])
 t.append(time.perf_counter())
@@ -237,13 +238,13 @@ def median(xs):
 
 
 def streaming_study(paths: dict, folder: Path, m, repeats: int) -> None:
-    """In one process (imports and plan paid once, no fsync): relight.stream.stream_image's band size and its
+    """In one process (imports and plan paid once, no fsync): relight.files.stream.stream_image's band size and its
     pipelining (one band decoded and relit while the one before is encoded) against a serial loop."""
     import OpenImageIO as oiio
 
-    from relight import commit as rcommit
-    from relight import stream as rstream
-    from relight.pipeline import apply_to_channels
+    from relight.files import commit as rcommit
+    from relight.files import stream as rstream
+    from relight.files.pipeline import apply_to_channels
 
     def relight(band):
         apply_to_channels(band, [0, 1, 2], m)
@@ -344,7 +345,7 @@ def half_band_study(paths: dict, folder: Path, m, repeats: int) -> None:
     import OpenImageIO as oiio
     import PyOpenColorIO as ocio
 
-    from relight.pipeline import apply_to_channels
+    from relight.files.pipeline import apply_to_channels
 
     m44 = np.eye(4)
     m44[:3, :3] = m

@@ -30,8 +30,8 @@ import numpy as np
 
 import relight
 from relight.bench.speed import best_of
+from relight.colorimetry.illuminants import resolve
 from relight.engine import plan_relight
-from relight.illuminants import resolve
 from relight.methods import spectral
 
 SPACE = "lin_rec709"

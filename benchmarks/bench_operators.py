@@ -34,7 +34,7 @@ import tracemalloc
 import numpy as np
 
 import relight
-from relight.operators import as_tensor, operator_matrix
+from relight.maths.operators import as_tensor, operator_matrix
 
 HEIGHT, WIDTH = 2160, 3840
 SEED = 2004

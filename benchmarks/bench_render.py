@@ -12,9 +12,9 @@ import argparse
 import time
 
 import relight
-from relight.radiosity import geometry, hemicube, solve
-from relight.render import context, direct, scene
-from relight.render import representations as reps
+from relight.scenes.radiosity import geometry, hemicube, solve
+from relight.scenes.render import context, direct, scene
+from relight.scenes.render import representations as reps
 
 
 def time_program(r, vao, frames):

@@ -12,7 +12,7 @@ Each mode starts its own server (``python -m relight_server``, pip install ./ser
   first by 10%).
 - attacks: for each, the service tree's RSS before, at its peak during and after, how long ``/healthz`` took
   during it, the outcome, and the time from the attack's end to the next normal relight answered 200.
-- memory model: ``relight.pipeline.relight_file`` in a fresh process per file (warmed up on a 16x16 file of the
+- memory model: ``relight.files.pipeline.relight_file`` in a fresh process per file (warmed up on a 16x16 file of the
   same kind), its peak RSS above the RSS before it (Linux: VmHWM reset through /proc/self/clear_refs) over the
   file's pixels decoded as float32.
 """
@@ -441,8 +441,8 @@ def attacks(args, tmp: Path) -> int:
 
 MEASURE = r"""
 import gc, sys
-from relight.frames import Task
-from relight.pipeline import Planner, relight_file
+from relight.files.task import Task
+from relight.files.pipeline import Planner, relight_file
 from relight.request import RelightRequest
 
 

@@ -33,8 +33,8 @@ def example_photo() -> None:
 
     import OpenImageIO as oiio
 
+    from relight.colorimetry.spaces import working_space
     from relight.example import SOURCE, TARGET
-    from relight.spaces import working_space
 
     path = resources.files("relight").joinpath("data/examples/MtTamWest.exr")
     px = oiio.ImageBuf(str(path)).get_pixels(oiio.FLOAT)[..., :3].reshape(-1, 3)
@@ -82,9 +82,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="the bench's quick sets and lights")
     args = p.parse_args()
-    from relight.illuminants import resolve
+    from relight.colorimetry.illuminants import resolve
+    from relight.colorimetry.spaces import working_space
     from relight.methods import spectral
-    from relight.spaces import working_space
 
     ws = working_space(data.SPACE)
     example_photo()

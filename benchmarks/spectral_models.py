@@ -12,7 +12,7 @@ For the Cornell box under white (D65), cyan and the measured luminaire, and for 
 - **direct lighting** (Cornell box only: the renderer takes one emitter), at ``--size``, 4x4 light samples:
   ΔE00 over the lit pixels (max, mean, the worst surface) and the GPU time of one frame against the full
   model's (best of ``--repeats``, interleaved);
-- **the chooser** (:mod:`relight.render.chooser`) at tolerances 0.5, 1 and 2: its pick, its estimate, the
+- **the chooser** (:mod:`relight.scenes.chooser`) at tolerances 0.5, 1 and 2: its pick, its estimate, the
   measured error, and what deciding cost (time, coarse solves).
 
 Samples and bases are fitted on the scene's own spectra: that is what "chosen for the scene" means (the
@@ -27,9 +27,10 @@ import time
 import numpy as np
 
 import relight
-from relight.radiosity import study
-from relight.render import chooser, direct, scene, sheet
-from relight.render import representations as reps
+from relight.scenes import chooser
+from relight.scenes.radiosity import study
+from relight.scenes.render import direct, scene, sheet
+from relight.scenes.render import representations as reps
 
 SCENES = (("cornell", "white"), ("cornell", "cyan"), ("cornell", "cornell"), ("lounge", "white"))
 TOLERANCES = (0.5, 1.0, 2.0)

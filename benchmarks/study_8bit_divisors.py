@@ -14,7 +14,7 @@ import argparse
 import numpy as np
 
 import relight
-from relight.operators import operator_matrix
+from relight.maths.operators import operator_matrix
 
 THRESHOLDS = (1e-2, relight.DEFAULT_THRESHOLD, 1e-4)
 

@@ -34,8 +34,8 @@ import time
 import numpy as np
 
 from relight.bench import data
+from relight.colorimetry.spaces import working_space
 from relight.methods import rootpoly, spectral, training
-from relight.spaces import working_space
 
 CMFS = data.CMFS
 LOSS_SCALE = 2.0
@@ -55,7 +55,7 @@ class Bank:
     def __init__(self, ws, refl):
         import colour
 
-        from relight.illuminants import resolve
+        from relight.colorimetry.illuminants import resolve
 
         self.ws = ws
         lights = {n: spd for n, (_, spd) in training.training_lights(CMFS).items()}

@@ -24,9 +24,10 @@ import time
 
 import numpy as np
 
-from relight.radiosity import study
-from relight.render import direct, figures, scene, spectra
-from relight.render import representations as reps
+from relight.scenes import figures
+from relight.scenes.radiosity import study
+from relight.scenes.render import direct, scene, spectra
+from relight.scenes.render import representations as reps
 
 
 def spectrum(values) -> dict:

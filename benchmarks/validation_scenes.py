@@ -13,9 +13,9 @@ from __future__ import annotations
 import argparse
 
 import relight
-from relight.radiosity import study
-from relight.render import direct, scene, sheet
-from relight.render import representations as reps
+from relight.scenes.radiosity import study
+from relight.scenes.render import direct, scene, sheet
+from relight.scenes.render import representations as reps
 
 LIGHTS = ("white", "cyan", "cornell")
 

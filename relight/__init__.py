@@ -6,12 +6,13 @@ variable, no warning filter); the ``relight`` command keeps colour-science's not
 packages out of its own output (see :func:`relight.cli.main`).
 """
 
-from .coefficients import Coefficients, coefficients
-from .engine import plan_relight, relight
-from .illuminants import names as illuminants
-from .methods import get as get_method
-from .methods import methods
-from .operators import (
+from relight.colorimetry.coefficient_table import coefficients
+from relight.colorimetry.illuminants import names as list_illuminants
+from relight.colorimetry.spaces import spaces as list_spaces
+from relight.colorimetry.spaces import working_space
+from relight.engine import plan_relight, relight
+from relight.maths.coefficients import Coefficients
+from relight.maths.operators import (
     DEFAULT_THRESHOLD,
     IllConditionedWarning,
     apply_matrix,
@@ -22,7 +23,8 @@ from .operators import (
     multiplication_matrix,
     multiply,
 )
-from .spaces import spaces, working_space
+from relight.methods import get as get_method
+from relight.methods import methods as list_methods
 
 __version__ = "0.1.0"
 
@@ -37,12 +39,12 @@ __all__ = [
     "divide_multiply",
     "division_matrix",
     "get_method",
-    "illuminants",
-    "methods",
+    "list_illuminants",
+    "list_methods",
+    "list_spaces",
     "multiplication_matrix",
     "multiply",
     "plan_relight",
     "relight",
-    "spaces",
     "working_space",
 ]

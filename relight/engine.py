@@ -13,9 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from relight.maths.operators import DEFAULT_THRESHOLD, apply_matrix
+
 from .methods import Context, Plan, coefficients_for, fmt
 from .methods import get as get_method
-from .operators import DEFAULT_THRESHOLD, apply_matrix
 from .request import NEGATIVE_POLICIES, RelightRequest
 
 
@@ -120,10 +121,10 @@ def plan_relight(
     ``shape`` (height, width) resamples image-map illuminants to the image; ``method_options`` is a
     dict passed to the method (see docs/methods.md).
     """
-    from .coefficients import Coefficients
-    from .coefficients import coefficients as load_coefficients
-    from .illuminants import resample_map, resolve
-    from .spaces import is_scene_linear, load_config, working_space
+    from relight.colorimetry.coefficient_table import coefficients as load_coefficients
+    from relight.colorimetry.illuminants import resample_map, resolve
+    from relight.colorimetry.spaces import is_scene_linear, load_config, working_space
+    from relight.maths.coefficients import Coefficients
 
     cfg = load_config(config)
     ws = working_space(space, config=cfg)
@@ -190,7 +191,7 @@ def relight(pixels, source, target, *, space="lin_rec709", method="bilinear", ou
     """Relight ``pixels`` (..., 3) lit by ``source`` as if lit by ``target``.
 
     ``pixels`` are in the working space ``space`` unless ``input_space=`` names another colour space
-    of the config. Illuminants take every form of :func:`relight.illuminants.resolve`. Other options:
+    of the config. Illuminants take every form of :func:`relight.colorimetry.illuminants.resolve`. Other options:
     ``method`` (see :func:`relight.methods`), ``coefficients`` (a preset name or ``Coefficients``),
     ``alpha``/``blend`` (bilinear control), ``config``, ``cmfs``, ``threshold``, ``method_options``.
     """

@@ -85,9 +85,9 @@ def relight_file(src, dst, *, overwrite: bool) -> None:
     """``relight apply SRC -o DST --from 0.4,0.9,1.0 --to 1.0,0.9,0.1``: the batch's one-file pipeline."""
     import sys
 
-    from .batch import Planner
-    from .batch import relight_file as relight_one
-    from .frames import Task
+    from relight.files.pipeline import Planner
+    from relight.files.pipeline import relight_file as relight_one
+    from relight.files.task import Task
 
     planner = Planner(request())
     relight_one(Task(0, str(src), str(dst)), planner, overwrite=overwrite)
@@ -100,7 +100,7 @@ def _rgb(path) -> tuple[object, str]:
     """The first part's R, G, B (float32) and the file's colour space."""
     import numpy as np
 
-    from .io import colour_channel_groups, detected_space, read_image
+    from relight.files.io import colour_channel_groups, detected_space, read_image
 
     image = read_image(path)
     part = image.parts[0]
@@ -127,7 +127,7 @@ def display(rgb, space: str, config=None):
     import numpy as np
     import PyOpenColorIO as ocio
 
-    from .spaces import load_config
+    from relight.colorimetry.spaces import load_config
 
     x = np.clip(np.asarray(rgb, dtype=np.float32) * EXPOSURE, 0.0, 1.0)
     flat = np.ascontiguousarray(x).reshape(-1, 3)
@@ -141,7 +141,7 @@ def delta_e00(a, b, space: str):
     import colour
     import numpy as np
 
-    from .spaces import working_space
+    from relight.colorimetry.spaces import working_space
 
     m = working_space(space).rgb_to_xyz * EXPOSURE
     d65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
@@ -184,12 +184,12 @@ def heat(de, top: float):
 
 def write_sheet(path, panels, *, overwrite: bool = False) -> None:
     """Panels (label, display-encoded (h, w, 3) in [0, 1]) side by side under a label row, as an 8-bit
-    sRGB PNG written through OpenImageIO by :func:`relight.io.write_image` (atomic; an existing file is
+    sRGB PNG written through OpenImageIO by :func:`relight.files.io.write_image` (atomic; an existing file is
     refused unless ``overwrite``)."""
     import numpy as np
     import OpenImageIO as oiio
 
-    from .io import Image, Part, write_image
+    from relight.files.io import Image, Part, write_image
 
     h, w = panels[0][1].shape[:2]
     n = len(panels)

@@ -7,7 +7,7 @@ picklable: it is what goes to worker processes, and its fields (as ``dataclasses
 the resume manifest's parameter digest is made from. :func:`relight.engine.plan_request` plans it.
 
 Checking is cheap (names are looked up, nothing is computed) and uses only public functions of the
-modules that own each name; ``r,g,b`` text is read by :func:`relight.illuminants.parse_rgb`, the one
+modules that own each name; ``r,g,b`` text is read by :func:`relight.colorimetry.illuminants.parse_rgb`, the one
 parser of it.
 """
 
@@ -17,8 +17,9 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from relight.colorimetry.illuminants import check_form, parse_rgb
+
 from .errors import UnknownName, UsageError
-from .illuminants import check_form, parse_rgb
 
 __all__ = ["LUMINANCE_RANGE", "NEGATIVE_POLICIES", "RelightRequest", "check_lights", "parse_rgb"]
 
@@ -33,14 +34,14 @@ LUMINANCE_RANGE = (1e-6, 1e6)
 class RelightRequest:
     """Relight from ``source`` to ``target`` with ``method`` in the working space ``space``.
 
-    ``source`` and ``target`` take every form of :func:`relight.illuminants.resolve` (an r,g,b triple or
+    ``source`` and ``target`` take every form of :func:`relight.colorimetry.illuminants.resolve` (an r,g,b triple or
     text, a name, a CCT such as ``3200K``, an SPD or image-map file). ``input_space`` is the pixels' own
     colour space (default: the working space, or a file's metadata). ``coefficients`` (a preset or a
     space whose computed coefficients to use), ``alpha`` (section 6 transfer) and ``blend`` control the
     bilinear method only. ``config`` is an OCIO config file (default: OCIO's built-in studio config).
     For files: ``layers`` (relight exactly the layers these glob patterns match) and ``skip_layers``
-    (treat those as data) override the layer policy (:mod:`relight.layers`); ``allow_loss`` names the
-    losses an output may have (:data:`relight.outputs.LOSS_KINDS`), each refused otherwise. ``negative``:
+    (treat those as data) override the layer policy (:mod:`relight.files.layers`); ``allow_loss`` names the
+    losses an output may have (:data:`LOSS_KINDS`), each refused otherwise. ``negative``:
     keep, clamp or soft-clip the relit pixels' negative channels (:data:`NEGATIVE_POLICIES`).
     """
 
@@ -63,11 +64,10 @@ class RelightRequest:
 
         ``files=False`` refuses lights that are files (SPDs, image maps): what a service must not open.
         """
-        from .coefficients import PRESETS, is_preset
-        from .layers import parse_patterns
+        from relight.colorimetry.spaces import load_config, working_space
+        from relight.maths.coefficients import PRESETS, is_preset
+
         from .methods import get as get_method
-        from .outputs import parse_allow_loss
-        from .spaces import load_config, working_space
 
         if self.alpha is not None and self.blend is not None:
             raise UsageError("alpha and blend exclude each other")
@@ -108,6 +108,34 @@ class RelightRequest:
         )
 
 
+#: The losses an output may be allowed (``--allow-loss``); :mod:`relight.files.outputs` finds them.
+LOSS_KINDS = ("alpha", "channels", "clip", "overflow", "quantise")
+
+
+def parse_allow_loss(values) -> tuple[str, ...]:
+    """``--allow-loss`` values (comma-separated, repeatable; ``all``) -> kinds, or a UsageError."""
+    kinds = []
+    for value in [values] if isinstance(values, str) else list(values or ()):
+        for kind in str(value).split(","):
+            kind = {"quantize": "quantise", "": None}.get(kind.strip(), kind.strip())
+            if kind == "all":
+                kinds.extend(LOSS_KINDS)
+            elif kind in LOSS_KINDS:
+                kinds.append(kind)
+            elif kind is not None:
+                raise UsageError(f"--allow-loss: unknown kind {kind!r}; kinds: {', '.join(LOSS_KINDS)}, all")
+    return tuple(k for k in LOSS_KINDS if k in kinds)
+
+
+def parse_patterns(values) -> tuple[str, ...]:
+    """``["crypto*,P", "N"]`` (repeated flags, each a comma-separated list) -> ``("crypto*", "P", "N")``."""
+    if values is None:
+        return ()
+    if isinstance(values, str):
+        values = [values]
+    return tuple(p.strip() for v in values for p in str(v).split(",") if p.strip())
+
+
 #: What a relight may do with negative channels of its output (see :func:`relight.engine.limit_negatives`).
 NEGATIVE_POLICIES = ("keep", "clamp", "soft-clip")
 
@@ -137,7 +165,7 @@ def check_lights(source, target, space, method: str) -> None:
     """:class:`UsageError` unless both lights are fit for the relight: an r,g,b light has finite components
     within ±``LUMINANCE_RANGE[1]`` and a luminance within :data:`LUMINANCE_RANGE` (names, CCTs and spectra
     are normalised to Y = 1); and a division channel by channel (``classical``) is held to ⊘'s conditioning
-    policy: below :data:`relight.operators.DEFAULT_THRESHOLD` it would blow a channel up, and it has no
+    policy: below :data:`relight.maths.operators.DEFAULT_THRESHOLD` it would blow a channel up, and it has no
     regularised form (``bilinear`` regularises its quotient there, with a warning)."""
     import numpy as np
 
@@ -155,8 +183,8 @@ def check_lights(source, target, space, method: str) -> None:
             )
     rgb = _triple(source)
     if method == "classical" and rgb is not None:
-        from .coefficients import coefficients
-        from .operators import DEFAULT_THRESHOLD, conditioning
+        from relight.colorimetry.coefficient_table import coefficients
+        from relight.maths.operators import DEFAULT_THRESHOLD, conditioning
 
         score = float(conditioning(rgb, coefficients("classical")))
         if not score >= DEFAULT_THRESHOLD:

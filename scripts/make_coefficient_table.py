@@ -5,7 +5,7 @@
 tests/test_coefficients.py recomputes the table and fails if the checked-in one differs.
 """
 
-from relight.coefficients import write_table
+from relight.colorimetry.coefficient_table import write_table
 
 if __name__ == "__main__":
     write_table()

@@ -1,6 +1,6 @@
 """Faults under a batch, with real processes: a worker killed mid-frame, the parent killed, a worker killed idle.
 
-`relight apply --jobs 2` runs on relight.pool.WorkerPool: a worker that dies costs only the frame it held
+`relight apply --jobs 2` runs on relight.batch.pool.WorkerPool: a worker that dies costs only the frame it held
 (reported on one line, the others finish, the summary is printed, exit 1, a rerun redoes that frame), and
 the workers die with their parent (a `kill -9` of the parent leaves no process behind).
 """
@@ -19,14 +19,18 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 
-from relight import batch, cli, frames
+from relight import cli
+from relight.batch import frames
+from relight.batch.manifest import MANIFEST_NAME
+from relight.files.pipeline import Planner, relight_file
+from relight.request import RelightRequest
 
 psutil = pytest.importorskip("psutil")
 
 FROM, TO = "D65", "A"
 FRAMES = range(1001, 1013)  # 12 frames
 SIZE = 512  # large enough that a worker spends most of its time inside a frame
-TEMPORARY = re.compile(r"\.plate\.(\d+)\.[0-9a-f]{8}\.tmp\.exr")  # relight.io's temporary beside an output
+TEMPORARY = re.compile(r"\.plate\.(\d+)\.[0-9a-f]{8}\.tmp\.exr")  # relight.files.io's temporary beside an output
 RELIGHT = "import sys\nfrom relight.cli import main\nsys.exit(main(sys.argv[1:]))\n"
 
 
@@ -56,9 +60,9 @@ def shot(tmp_path_factory):
     for f in FRAMES:
         write_exr(root / "in" / f"plate.{f}.exr", rng.random((SIZE, SIZE, 4), dtype=np.float32) * 4)
     todo, _ = frames.tasks([str(root / "in" / "plate.####.exr")], f"{root / 'ref'}/")
-    planner = batch.Planner(batch.Settings(FROM, TO))
+    planner = Planner(RelightRequest(FROM, TO))
     for task in todo:
-        batch.relight_file(task, planner, make_folders=True)
+        relight_file(task, planner, make_folders=True)
     return root
 
 
@@ -96,7 +100,7 @@ def main(*argv, capsys):
 
 
 def done_frames(out):
-    path = out / batch.MANIFEST_NAME
+    path = out / MANIFEST_NAME
     lines = []
     for line in path.read_text().splitlines() if path.exists() else ():
         with contextlib.suppress(ValueError):
@@ -237,8 +241,8 @@ def _nap(seconds, mark=None):
 
 
 def test_the_pool_survives_a_worker_killed_while_idle_and_cancels_exactly(tmp_path):
+    from relight.batch.pool import WorkerPool
     from relight.errors import WorkerDied
-    from relight.pool import WorkerPool
 
     pool = WorkerPool(2, threads=1)
     try:
@@ -276,8 +280,8 @@ def _fail_always():
 
 
 def test_the_pool_hands_a_job_to_fresh_workers_when_none_could_take_it(tmp_path):
+    from relight.batch.pool import WorkerPool
     from relight.errors import WorkerDied
-    from relight.pool import WorkerPool
 
     pool = WorkerPool(1, threads=1, initializer=_fail_once, initargs=(str(tmp_path / "failed"),))
     try:  # the first worker dies before it takes the job: Pebble gives up, a fresh pool runs it

@@ -13,17 +13,20 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 
-from relight import batch, cli
+from relight import cli
+from relight.batch.manifest import MANIFEST_NAME
+from relight.files.pipeline import Planner
+from relight.request import RelightRequest
 
 FROM, TO = "D65", "A"
 FRAMES = range(1001, 1031)  # 30 frames
-MANIFEST = batch.MANIFEST_NAME
+MANIFEST = MANIFEST_NAME
 
 # A `relight` whose writes are slow (a sleep after the temporary file is written, before it is renamed), so
 # that a kill lands mid-batch and mid-write. Spawned pool workers import this file too (as __mp_main__).
 SLOW_CLI = """\
 import os, sys, time
-import relight.commit as rcommit
+import relight.files.commit as rcommit
 
 _real = rcommit._fsync
 
@@ -209,7 +212,7 @@ def test_checksums_are_xxh3_and_an_earlier_versions_blake2b_is_still_read(tmp_pa
 
     import xxhash
 
-    from relight import manifest
+    from relight.batch import manifest
 
     f = tmp_path / "plate.exr"
     f.write_bytes(bytes(range(256)) * 4096)
@@ -261,7 +264,7 @@ def _frame(path, kind, rng):
 def test_the_manifest_records_the_checksums_of_each_input_and_output_as_written(tmp_path, kind, jobs, capsys):
     """The checksums are taken beside the relight (the input's on a thread, the output's while it is synced),
     through every writer: each must be the file's own."""
-    from relight.manifest import file_checksum
+    from relight.batch.manifest import file_checksum
 
     rng = np.random.default_rng(7)
     (tmp_path / "in").mkdir()
@@ -282,13 +285,13 @@ def test_the_manifest_records_the_checksums_of_each_input_and_output_as_written(
 def test_every_writer_shows_its_finished_file_while_it_is_synced(tmp_path, kind):
     """relight_file's ``on_written`` (where the output's checksum overlaps the fsync) is called once by each
     writer, with a temporary file that is byte for byte the output it becomes."""
-    from relight.frames import Task
-    from relight.pipeline import relight_file
+    from relight.files.pipeline import relight_file
+    from relight.files.task import Task
 
     _frame(tmp_path / "in.exr", kind, np.random.default_rng(3))
     seen = []
     task = Task(0, str(tmp_path / "in.exr"), str(tmp_path / "out.exr"))
-    relight_file(task, batch.Planner(batch.Settings(FROM, TO)), on_written=lambda tmp: seen.append(tmp.read_bytes()))
+    relight_file(task, Planner(RelightRequest(FROM, TO)), on_written=lambda tmp: seen.append(tmp.read_bytes()))
     assert len(seen) == 1 and seen[0] == (tmp_path / "out.exr").read_bytes()
 
 

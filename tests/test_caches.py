@@ -5,8 +5,8 @@ import itertools
 import numpy as np
 
 import relight
+from relight.colorimetry.spaces import WorkingSpace
 from relight.methods import CACHE_SIZE, LRU, Context, auto, bilinear, spectral
-from relight.spaces import WorkingSpace
 
 CACHES = {
     "spectral-fit matrices (spectral.FITS)": spectral.FITS,

@@ -10,8 +10,13 @@ import OpenImageIO as oiio
 import pytest
 
 import relight
-from relight import batch, cli, frames
-from relight.progress import Progress
+from relight import cli
+from relight.batch import frames
+from relight.batch.executors import Result
+from relight.batch.manifest import MANIFEST_NAME
+from relight.batch.progress import Progress
+from relight.errors import UsageError
+from relight.files.task import Task
 
 FROM, TO = "D65", "A"
 HEAVY = ("colour", "numba", "OpenImageIO", "PyOpenColorIO", "moderngl", "cv2")
@@ -83,7 +88,7 @@ def run(*args, timeout=300):
 
 def listdir(path):
     """The folder's files, less the batch manifest (.relight-manifest.jsonl)."""
-    return [name for name in os.listdir(path) if name != batch.MANIFEST_NAME]
+    return [name for name in os.listdir(path) if name != MANIFEST_NAME]
 
 
 def truncate(path):
@@ -99,7 +104,7 @@ def test_frames_and_patterns(tmp_path):
     assert frames.parse_frames("1001-1009x4") == [1001, 1005, 1009]
     assert frames.parse_frames("1,5,7-9,5") == [1, 5, 7, 8, 9]
     for bad in ("", "a-b", "9-1", "1-5x0", "1--5"):
-        with pytest.raises(frames.SettingsError):
+        with pytest.raises(UsageError):
             frames.parse_frames(bad)
     for text in ("shot.####.exr", "shot.%04d.exr"):
         p = frames.FramePattern.find(str(tmp_path / text))
@@ -217,7 +222,7 @@ def test_debug_shows_the_traceback_and_the_default_does_not(shot, tmp_path):
     res = run(*args)
     assert res.returncode == 1 and "Traceback" not in res.stderr and "1 done, 1 failed" in res.stderr
     res = run("--debug", *args, "--overwrite")
-    assert res.returncode == 1 and "Traceback" in res.stderr and "relight/stream.py" in res.stderr
+    assert res.returncode == 1 and "Traceback" in res.stderr and "relight/files/stream.py" in res.stderr
     res = run("apply", tmp_path / "none.exr", "-o", tmp_path / "x.exr", "--from", FROM, "--to", TO)
     assert res.returncode == 1 and res.stderr.count("\n") == 1 and "none.exr: no such file" in res.stderr
     res = run("apply", tmp_path / "none.exr", "-o", tmp_path / "x.exr", "--from", FROM, "--to", TO, "--debug")
@@ -239,7 +244,7 @@ def test_progress_on_a_terminal_is_one_line_updated_in_place():
 
     progress = Progress(3, Tty())
     for k in range(3):
-        progress.update(batch.Result(frames.Task(k, f"in.{k}.exr", f"out.{k}.exr"), ok=k != 1, message="in.1.exr: bad"))
+        progress.update(Result(Task(k, f"in.{k}.exr", f"out.{k}.exr"), ok=k != 1, message="in.1.exr: bad"))
     progress.finish("relight: 3 frames: 2 done, 1 failed, 0 skipped in 0.01 s")
     assert "\r" in Tty.text and "3/3" in Tty.text and "frames/s" in Tty.text and "ETA" in Tty.text
     lines = Tty.text.split("\n")
@@ -377,7 +382,7 @@ def test_same_path_with_overwrite_relights_in_place(tmp_path, matrix, capsys):
 
 
 def test_a_failure_mid_write_leaves_no_output(shot, tmp_path, monkeypatch, capsys):
-    import relight.commit as rcommit
+    import relight.files.commit as rcommit
 
     real, calls = rcommit._fsync, []
 

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import relight
-from relight.coefficients import (
+from relight.maths.coefficients import (
     ISO_RGB_RR5227,
     classical_tensor,
     coherence_residual,
@@ -170,7 +170,7 @@ def test_transfer_needs_a_channel_with_transfer():
 
 
 def test_checked_in_table_is_what_the_computation_gives(tmp_path):
-    from relight.coefficients import TABLE, write_table
+    from relight.colorimetry.coefficient_table import TABLE, write_table
 
     write_table(tmp_path / "table.json")
     fresh, shipped = (json.loads(p.read_text())["entries"] for p in (tmp_path / "table.json", TABLE))
@@ -180,8 +180,9 @@ def test_checked_in_table_is_what_the_computation_gives(tmp_path):
 
 
 def test_table_is_used_only_for_the_same_matrix():
-    from relight.coefficients import compute_coefficients, for_space
-    from relight.spaces import WorkingSpace, working_space
+    from relight.colorimetry.coefficient_table import for_space
+    from relight.colorimetry.spaces import WorkingSpace, working_space
+    from relight.maths.coefficients import compute_coefficients
 
     ws = working_space("lin_rec709")
     shipped = for_space(ws)

@@ -1,4 +1,4 @@
-"""Deep EXRs relit per sample (relight.exr): scanline and tiled files written with OpenImageIO's deep API,
+"""Deep EXRs relit per sample (relight.files.exr): scanline and tiled files written with OpenImageIO's deep API,
 relit by ``relight apply``, read back with OpenImageIO's deep API and checked sample by sample against the
 relight matrix applied here in float64; sample counts, alpha, Z, ZBack and IDs bit for bit."""
 

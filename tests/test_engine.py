@@ -49,7 +49,7 @@ def test_chromatic_adaptation_matches_colour_science(image, method):
 
 
 def test_same_light_is_the_identity_for_every_method(image):
-    for m in relight.methods():
+    for m in relight.list_methods():
         light = "FL11" if m.needs == "SPDs" else SKY  # spectral methods need a light with an SPD
         out = relight.relight(image, light, light, method=m.name)
         np.testing.assert_allclose(out, image, rtol=1e-5, atol=1e-5, err_msg=m.name)
@@ -79,7 +79,7 @@ def test_per_pixel_light_maps(image, rec709):
     ramp = np.linspace(0, 1, w, dtype=np.float32)[None, :, None]
     old = np.broadcast_to(np.array(SKY, np.float32) * (1 - ramp) + np.array(YELLOW, np.float32) * ramp, image.shape)
     lights = relight.divide_multiply(image, old, np.array(YELLOW, np.float32), rec709)
-    from relight.illuminants import Illuminant
+    from relight.colorimetry.illuminants import Illuminant
 
     source = Illuminant(name="ramp", rgb=old.reshape(-1, 3).mean(0), sd=None, map=np.ascontiguousarray(old), kind="map")
     out = relight.relight(image, source, YELLOW)
@@ -106,7 +106,7 @@ def test_unknown_method_and_space_name_the_choices(image):
 
 
 def test_methods_registry_says_what_each_needs():
-    listed = relight.methods()
+    listed = relight.list_methods()
     names = [m.name for m in listed]
     assert names[:2] == ["classical", "bilinear"] and "cat:cat16" in names
     assert all(m.needs in ("RGB", "SPDs") and m.summary for m in listed)

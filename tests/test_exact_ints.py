@@ -1,4 +1,4 @@
-"""32-bit integer channels beside half and float ones, kept exactly in every part (relight.exr).
+"""32-bit integer channels beside half and float ones, kept exactly in every part (relight.files.exr).
 
 The files are written with the OpenEXR bindings (OpenImageIO cannot write such an ID above 2**24: it
 converts through float32); the outputs are read back with the bindings (the IDs, in their own type) and
@@ -110,9 +110,9 @@ def test_ids_above_2_24_beside_half_and_float_are_kept_in_every_part(tmp_path, r
 
 def test_the_exact_path_relights_as_the_openimageio_path_does(tmp_path, rng, capsys):
     """IDs below 2**24 go either way: the bindings' output equals OpenImageIO's whole-image path's."""
-    from relight import exr
-    from relight.io import read_header, read_image, write_image
-    from relight.pipeline import apply_to_channels
+    from relight.files import exr
+    from relight.files.io import read_header, read_image, write_image
+    from relight.files.pipeline import apply_to_channels
 
     src = tmp_path / "small_ids.exr"
     h, w = 12, 40

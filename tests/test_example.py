@@ -10,7 +10,7 @@ import relight
 from relight import example
 from relight.cli import build_parser, main
 from relight.errors import OutputExists, UsageError
-from relight.io import detected_space, read_image
+from relight.files.io import detected_space, read_image
 
 
 def run_example(*argv):

@@ -107,7 +107,7 @@ def test_overwrite_writes_through_a_symbolic_link(tmp_path, capsys, tiled):
 
 SLOW_WRITE = r"""
 import sys, time
-import relight.pipeline as pipeline
+import relight.files.pipeline as pipeline
 
 relight_channels = pipeline.apply_to_channels
 
@@ -146,7 +146,7 @@ def test_on_written_sees_the_finished_file_before_the_rename_and_its_error_leave
     thread syncs it; an error it raises fails the commit: no output, no temporary file."""
     import threading
 
-    from relight import commit
+    from relight.files import commit
 
     monkeypatch.setenv("RELIGHT_NO_FSYNC", "" if durable else "1")
     synced = []

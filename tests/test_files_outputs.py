@@ -1,4 +1,4 @@
-"""Outputs (relight.outputs) and non-finite values: no data is lost without a word.
+"""Outputs (relight.files.outputs) and non-finite values: no data is lost without a word.
 
 Inputs are written by OpenImageIO. A scene-linear HDR EXR into PNG or JPEG is refused unless
 ``--allow-loss`` names each loss; with it, the colour is encoded through OCIO and checked against
@@ -172,7 +172,7 @@ def test_nan_and_inf_are_kept_bit_for_bit(tmp_path, capsys, tiled):
 
 
 def test_allow_loss_kinds_are_checked():
-    from relight.outputs import LOSS_KINDS, parse_allow_loss
+    from relight.request import LOSS_KINDS, parse_allow_loss
 
     assert parse_allow_loss(["clip", "quantize,alpha"]) == ("alpha", "clip", "quantise")
     assert parse_allow_loss("all") == LOSS_KINDS

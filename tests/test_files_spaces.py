@@ -1,4 +1,4 @@
-"""Colour spaces from the file itself: its own chromaticities define its RGB (relight.metadata.FileSpace).
+"""Colour spaces from the file itself: its own chromaticities define its RGB (relight.files.metadata.FileSpace).
 
 Files with camera primaries (ARRI Wide Gamut 3) and XYZ files (OpenEXR's XYZ chromaticities), written by
 OpenImageIO, are relit through the RGB their chromaticities define and written back in it, their
@@ -15,7 +15,7 @@ import pytest
 
 import relight
 from relight.cli import main
-from relight.metadata import FileSpace, file_space
+from relight.files.metadata import FileSpace, file_space
 
 AWG3 = (0.6840, 0.3130, 0.2210, 0.8480, 0.0861, -0.1020, 0.3127, 0.3290)  # ARRI Wide Gamut 3, D65
 XYZ = (1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1 / 3, 1 / 3)  # OpenEXR's chromaticities for XYZ pixels

@@ -1,6 +1,5 @@
 """Illuminant forms, each checked against an independent colour-science computation."""
 
-import importlib
 import itertools
 import subprocess
 import sys
@@ -8,9 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from relight.spaces import working_space
-
-illuminants = importlib.import_module("relight.illuminants")  # relight.illuminants is also the listing function
+from relight.colorimetry import illuminants
+from relight.colorimetry.spaces import working_space
 
 colour = pytest.importorskip("colour")
 
@@ -226,7 +224,7 @@ def test_describe_gives_the_cct():
 
 
 def test_import_does_not_load_colour():
-    code = "import sys, relight.illuminants; assert 'colour' not in sys.modules"
+    code = "import sys, relight.colorimetry.illuminants; assert 'colour' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

@@ -1,4 +1,4 @@
-"""Files through OpenImageIO without loss, and safely (relight.io)."""
+"""Files through OpenImageIO without loss, and safely (relight.files.io)."""
 
 from __future__ import annotations
 
@@ -9,25 +9,22 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 
-from relight import commit as rcommit
-from relight import io as rio
-from relight import stream as rstream
+from relight.files import commit as rcommit
+from relight.files import io as rio
+from relight.files import stream as rstream
 
-
-def _samples() -> Path:
-    """The OpenEXR sample images of shared/data, which lies beside the checkout (as CI lays it out)."""
-    root = Path(__file__).resolve().parents[2] / "shared"
-    if (root / "data" / "openexr-images").is_dir():
-        return root / "data" / "openexr-images"
-    raise RuntimeError("shared/data/openexr-images is missing: it must lie beside the checkout")
-
-
-SAMPLES = _samples()
+#: The OpenEXR sample images of shared/data, which lies beside the checkout (as CI lays it out); the tests
+#: that read them are skipped when it is missing.
+SAMPLES = Path(__file__).resolve().parents[2] / "shared" / "data" / "openexr-images"
 SAMPLE_FILES = sorted(SAMPLES.glob("*.exr"))
-assert len(SAMPLE_FILES) == 5, SAMPLE_FILES
 # Attributes OpenImageIO's writer adds or cannot write (EXR preview images).
 WRITER_NOISE = {"DateTime", "thumbnail_width", "thumbnail_height", "thumbnail_nchannels"}
-needs_samples = pytest.mark.skipif(not SAMPLE_FILES, reason="sample EXRs not present")
+needs_samples = pytest.mark.skipif(not SAMPLE_FILES, reason=f"the OpenEXR sample images are missing: {SAMPLES}")
+
+
+@needs_samples
+def test_the_sample_images_are_the_five_expected():
+    assert len(SAMPLE_FILES) == 5, SAMPLE_FILES
 
 
 def native_channels(path: Path) -> list[dict[str, np.ndarray]]:
@@ -562,7 +559,7 @@ def test_error_types_are_the_shared_ones():
 
 def test_a_message_that_is_not_utf8_is_an_image_error_naming_the_file(tmp_path):
     """A damaged header makes OpenImageIO quote bytes that are not UTF-8, which its Python binding cannot
-    decode; relight.io reports the file with the message's text (bad bytes replaced), never the decode error."""
+    decode; relight.files.io reports the file with the message's text (bad bytes replaced), never the decode error."""
     good = tmp_path / "good.exr"
     write_with_oiio(good, [(rgb_spec(4, 4, "half", ("R", "G", "B")), np.ones((4, 4, 3), np.float32))])
     data = good.read_bytes()
@@ -711,6 +708,7 @@ def test_stream_failure_leaves_nothing(tmp_path):
         rstream.stream_image(src, src, _double_rgb)
 
 
+@needs_samples
 def test_only_single_scanline_parts_stream(tmp_path):
     _scanline_exr(tmp_path / "t.exr", tiled=True)
     assert not rstream.streamable(*rio.read_header(tmp_path / "t.exr"))

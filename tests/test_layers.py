@@ -1,4 +1,4 @@
-"""The layer policy (relight.layers): data layers are copied bit for bit, colour layers relit.
+"""The layer policy (relight.files.layers): data layers are copied bit for bit, colour layers relit.
 
 The fixtures are real files written by the OpenEXR bindings and by OpenImageIO, never by relight's writer:
 a render with a Cryptomatte layer and its header attributes, position, normals and depth; a multi-part
@@ -14,7 +14,8 @@ import OpenImageIO as oiio
 import pytest
 
 from relight.cli import main
-from relight.layers import decide, parse_patterns
+from relight.files.layers import decide
+from relight.request import parse_patterns
 
 LIGHTS = ("--from", "D65", "--to", "A")
 

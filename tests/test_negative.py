@@ -43,7 +43,7 @@ def test_policies_leave_no_negative_and_keep_the_rest(photo, policy):
         untouched = (keep >= 0).all(-1)
     else:  # at or above the knee, a fraction of the pixel's luminance
         from relight import engine
-        from relight.spaces import working_space
+        from relight.colorimetry.spaces import working_space
 
         y = keep @ working_space("lin_rec709").rgb_to_xyz[1].astype(keep.dtype)
         untouched = (keep >= engine.SOFT_CLIP_KNEE * 1.001 * np.maximum(y, 0)[..., None]).all(-1)

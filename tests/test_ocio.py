@@ -1,5 +1,8 @@
+
 """OCIO export and import with real files and the real OCIO tools (ociocheck, oiiotool, ocioconvert)."""
 
+import base64
+import hashlib
 import re
 import shutil
 import subprocess
@@ -15,10 +18,10 @@ oiio = pytest.importorskip("OpenImageIO")
 import relight  # noqa: E402
 from relight import ocio as rocio  # noqa: E402
 from relight.cli import build_parser  # noqa: E402
+from relight.colorimetry.spaces import working_space  # noqa: E402
 from relight.engine import plan_request  # noqa: E402
 from relight.errors import NotExportable, UnknownName, UsageError  # noqa: E402
 from relight.request import RelightRequest  # noqa: E402
-from relight.spaces import working_space  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TOOLS = all(shutil.which(t) for t in ("ociocheck", "oiiotool", "ocioconvert"))
@@ -210,6 +213,25 @@ def test_per_shot_relight_through_a_context_variable(tmp_path):
         assert_close(read_exr(tmp_path / "o.exr"), plan.apply(img.copy()), 1e-5)
 
 
+_NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
+_AMF_HASH = re.compile(r"(<aces:hash [^>]*>)([^<]*)(</aces:hash>)")
+
+
+def assert_same_but_float_digits(made: Path, checked_in: Path, rtol=1e-12):
+    """The files are the same text but for the last digits of their numbers (another CPU's libm and
+    compiler round differently) and an AMF's hash, which must be the SHA-256 of its own LMT file."""
+    a, b = made.read_text(), checked_in.read_text()
+    if made.name.endswith(".amf.xml"):
+        lmt = checked_in.with_name(checked_in.name.removesuffix(".amf.xml") + ".clf")
+        digest = base64.b64encode(hashlib.sha256(lmt.read_bytes()).digest()).decode()
+        assert _AMF_HASH.search(b).group(2) == digest, f"{checked_in.name}: the hash is not its LMT's"
+        a, b = (_AMF_HASH.sub(r"\1\3", t) for t in (a, b))
+    assert _NUMBER.split(a) == _NUMBER.split(b), f"{made.name} differs beyond its numbers"
+    x = np.array([float(v) for v in _NUMBER.findall(a)])
+    y = np.array([float(v) for v in _NUMBER.findall(b)])
+    np.testing.assert_allclose(x, y, rtol=rtol, atol=1e-15, err_msg=made.name)
+
+
 def test_checked_in_configs_are_what_the_script_makes(tmp_path):
     res = subprocess.run(
         [sys.executable, str(ROOT / "ocio_configs" / "make_configs.py"), "-o", str(tmp_path / "out")],
@@ -221,7 +243,7 @@ def test_checked_in_configs_are_what_the_script_makes(tmp_path):
     made = sorted(p.name for p in (tmp_path / "out").iterdir())
     assert made == sorted(p.name for p in checked_in.iterdir())
     for name in made:
-        assert (tmp_path / "out" / name).read_text() == (checked_in / name).read_text(), f"{name} differs"
+        assert_same_but_float_digits(tmp_path / "out" / name, checked_in / name)
     cfg = ocio.Config.CreateFromFile(str(checked_in / "config.ocio"))
     cfg.validate()
     if TOOLS:

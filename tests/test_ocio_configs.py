@@ -24,10 +24,10 @@ oiio = pytest.importorskip("OpenImageIO")
 import relight  # noqa: E402
 from relight import ocio as rocio  # noqa: E402
 from relight.cli import build_parser, main  # noqa: E402
-from relight.coefficients import compute_coefficients  # noqa: E402
+from relight.colorimetry.spaces import WorkingSpace, working_space  # noqa: E402
 from relight.errors import NotExportable, UnknownName, UsageError  # noqa: E402
+from relight.maths.coefficients import compute_coefficients  # noqa: E402
 from relight.request import RelightRequest  # noqa: E402
-from relight.spaces import WorkingSpace, working_space  # noqa: E402
 
 # --- the configs, written by the test -----------------------------------------------------------------
 
@@ -464,7 +464,7 @@ def every_processor_builds(cfg) -> int:
 
 def config_for(kind: str, path: Path):
     """The config relight reads for a kind: the no-route one with its primaries stated."""
-    from relight.stated_primaries import with_stated_primaries
+    from relight.colorimetry.stated_primaries import with_stated_primaries
 
     return with_stated_primaries(path, STATED) if kind == "no_route" else ocio.Config.CreateFromFile(str(path))
 
@@ -485,8 +485,8 @@ def test_working_spaces_of_each_kind_are_listed_or_refused(kind, kind_config, ca
             rocio.spaces_report(path)
         return
     active, inactive = expected
-    assert relight.spaces(path) == active
-    assert sorted(relight.spaces(path, include_inactive=True)) == sorted(active + inactive)
+    assert relight.list_spaces(path) == active
+    assert sorted(relight.list_spaces(path, include_inactive=True)) == sorted(active + inactive)
     assert run_cli("ocio", "spaces", "--config", path) == 0
     text = capsys.readouterr().out
     for name in active:
@@ -522,7 +522,7 @@ def test_a_config_with_no_route_to_xyz_takes_stated_primaries(kind_config, capsy
 
 
 def config_with(path, value, *, whole=False, space="lnf"):
-    from relight.stated_primaries import with_stated_primaries
+    from relight.colorimetry.stated_primaries import with_stated_primaries
 
     return with_stated_primaries(path, value if whole else f"{space}={value}")
 
@@ -531,7 +531,7 @@ def config_with(path, value, *, whole=False, space="lnf"):
 def test_matrices_and_coefficients_equal_an_independent_ocio_computation(kind, kind_config):
     path = kind_config(kind)
     cfg = config_for(kind, path)
-    names = relight.spaces(cfg, include_inactive=True)
+    names = relight.list_spaces(cfg, include_inactive=True)
     for name in names:
         m = working_space(name, config=cfg).rgb_to_xyz
         np.testing.assert_allclose(m, independent_rgb_to_xyz(cfg, name), rtol=0, atol=2e-7)

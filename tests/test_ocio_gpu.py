@@ -7,8 +7,8 @@ ocio = pytest.importorskip("PyOpenColorIO")
 pytest.importorskip("moderngl")
 
 from relight import ocio as rocio  # noqa: E402
-from relight.render.context import ContextError, context  # noqa: E402
 from relight.request import RelightRequest  # noqa: E402
+from relight.scenes.render.context import ContextError, context  # noqa: E402
 
 FRAGMENT = """#version 400 core
 uniform sampler2D image;

@@ -21,10 +21,10 @@ oiio = pytest.importorskip("OpenImageIO")
 import relight  # noqa: E402
 from relight import ocio as rocio  # noqa: E402
 from relight.cli import main  # noqa: E402
+from relight.colorimetry.spaces import load_config  # noqa: E402
 from relight.errors import UnknownName, UsageError  # noqa: E402
 from relight.ocio.export import names_of  # noqa: E402
 from relight.request import RelightRequest  # noqa: E402
-from relight.spaces import load_config  # noqa: E402
 
 STUDIO = ocio.Config.CreateFromBuiltinConfig(rocio.BASE_CONFIG)
 #: The AMF v1.0 schema's pattern of a look transform's ID (ampas/aces-amf, acesMetadataFile.xsd).
@@ -73,7 +73,7 @@ def small_config(path):
 def test_ocio_environment_variable_is_the_default_config(tmp_path, monkeypatch, capsys):
     path = small_config(tmp_path / "show" / "config.ocio")
     monkeypatch.setenv("OCIO", str(path))
-    assert relight.spaces() == ["ACES2065-1", "ACEScg"]
+    assert relight.list_spaces() == ["ACES2065-1", "ACEScg"]
     assert load_config().getName() == "small studio"
     assert main(["ocio", "spaces"]) == 0 and "config: small studio" in capsys.readouterr().out
     assert main(["ocio", "export", "--from", "D65", "--to", "A", "--space", "ACEScg", "-o", str(tmp_path / "o")]) == 0

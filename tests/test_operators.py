@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import relight
-from relight.operators import operator_matrix
+from relight.maths.operators import operator_matrix
 
 colours = arrays(np.float64, (16, 3), elements=st.floats(0.05, 10.0))
 

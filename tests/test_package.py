@@ -16,7 +16,7 @@ def test_import_stays_light():
 
 def test_public_names_are_the_documented_ones():
     readme = (ROOT / "README.md").read_text()
-    for name in ("coefficients", "multiply", "divide", "with_transfer", "blend", "spaces"):
+    for name in ("coefficients", "multiply", "divide", "with_transfer", "blend", "list_spaces"):
         assert f"{name}(" in readme
     assert sorted(relight.__all__) == sorted(n for n in relight.__all__ if hasattr(relight, n))
 
@@ -30,29 +30,3 @@ def test_import_leaves_the_environment_alone():
     code = "import os; before = dict(os.environ); import relight, relight.cli; print(before == dict(os.environ))"
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.strip() == "True"
-
-
-def test_nothing_imports_the_command_line():
-    """The CLI is the outermost front: relight's modules, fronts included, import nothing from it."""
-    import ast
-
-    offenders = []
-    package = ROOT / "relight"
-    for path in sorted(package.rglob("*.py")):
-        rel = path.relative_to(package)
-        if rel.parts[0] in ("cli", "server"):  # the CLI itself; relight/server is moving to server/
-            continue
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            if isinstance(node, ast.ImportFrom):
-                module = node.module or ""
-                if node.level:  # relative: resolve against the file's package
-                    base = ["relight", *rel.parts[:-1]][: len(rel.parts) - node.level + 1]
-                    module = ".".join([*base, *([module] if module else [])])
-                names = [module] + [f"{module}.{a.name}" for a in node.names]
-            elif isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            else:
-                continue
-            if any(n == "relight.cli" or n.startswith("relight.cli.") for n in names):
-                offenders.append(f"{rel}:{node.lineno}")
-    assert offenders == []

@@ -1,10 +1,10 @@
-"""The progress bar of long phases (relight.progress.Bar) and the progress of `relight radiosity`."""
+"""The progress bar of long phases (relight.batch.progress.Bar) and the progress of `relight radiosity`."""
 
 import io
 
 import pytest
 
-from relight.progress import Bar
+from relight.batch.progress import Bar
 
 
 class Tty(io.StringIO):

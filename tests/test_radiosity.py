@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import relight
-from relight.radiosity import formfactors, geometry, hemicube, solve, study, subdivision
-from relight.render import representations as reps
-from relight.render import scene
+from relight.scenes.radiosity import formfactors, geometry, hemicube, solve, study, subdivision
+from relight.scenes.render import representations as reps
+from relight.scenes.render import scene
 
 #: Energy balance tolerance: light lost by the discretised form factors, as a share of the emitted power.
 ENERGY_TOL = 0.015
@@ -140,7 +140,7 @@ def test_radiosity_spectral_reference_agrees_across_working_spaces(cornell):
 def test_radiosity_command_honours_the_space(tmp_path):
     import OpenImageIO as oiio
 
-    from relight.render import radiosity
+    from relight.scenes.figures import radiosity
 
     images = {}
     for space in ("lin_rec709", "ACEScg"):
@@ -148,7 +148,7 @@ def test_radiosity_command_honours_the_space(tmp_path):
         radiosity(out, scene="cornell", method="spectral", space=space, mesh=280.0, tol=1e9, width=24, height=24,
                   quiet=True)  # fmt: skip
         images[space] = oiio.ImageBuf(str(out)).get_pixels(oiio.FLOAT)
-    from relight.render import spectra
+    from relight.scenes.render import spectra
 
     a, b = (spectra.colorimetry(s) for s in images)
     m = images["lin_rec709"].sum(axis=-1) > 0

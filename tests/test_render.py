@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import relight
-from relight.radiosity.formfactors import point_to_emitter
-from relight.render import context, direct, scene, sheet, spectra
-from relight.render import representations as reps
+from relight.scenes.radiosity.formfactors import point_to_emitter
+from relight.scenes.render import context, direct, scene, sheet, spectra
+from relight.scenes.render import representations as reps
 
 SIZE = (64, 64)
 MODELS = ("classical", "bilinear", "samples:4", "basis:4", "full")
@@ -223,8 +223,8 @@ def test_render_command_rejects_bad_input(tmp_path):
 
 
 def test_render_is_a_plain_function_refusing_bad_input_before_it_renders(tmp_path):
-    from relight import render
     from relight.errors import OutputExists, UnknownName, UsageError
+    from relight.scenes import figures as render
 
     (tmp_path / "x.exr").write_bytes(b"keep")
     with pytest.raises(OutputExists):
@@ -237,7 +237,7 @@ def test_render_is_a_plain_function_refusing_bad_input_before_it_renders(tmp_pat
 
 
 def test_commands_module_imports_nothing_heavy():
-    code = "import sys, relight.render, relight.cli.scenes, relight.radiosity; "
+    code = "import sys, relight.scenes.render, relight.cli.scenes, relight.scenes.radiosity; "
     code += "print(' '.join(m for m in ('moderngl', 'colour', 'OpenImageIO', 'matplotlib') if m in sys.modules))"
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.strip() == ""

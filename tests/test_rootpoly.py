@@ -6,8 +6,8 @@ import OpenImageIO as oiio
 import pytest
 
 import relight
+from relight.colorimetry.illuminants import resolve
 from relight.engine import plan_relight
-from relight.illuminants import resolve
 from relight.methods import Context, rootpoly, spectral, training
 
 CMFS = "CIE 1931 2 Degree Standard Observer"
@@ -112,9 +112,9 @@ def test_a_file_relights_per_pixel_and_the_ocio_export_refuses(tmp_path, rng):
     from pathlib import Path
 
     from relight.errors import NotExportable
-    from relight.frames import Task
+    from relight.files.pipeline import Planner, relight_file
+    from relight.files.task import Task
     from relight.ocio import build
-    from relight.pipeline import Planner, relight_file
     from relight.request import RelightRequest
 
     src = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "openexr-images" / SAMPLE
@@ -136,8 +136,8 @@ def test_a_batch_in_worker_processes_equals_one_process(tmp_path):
     import sys
     from pathlib import Path
 
-    from relight.frames import Task
-    from relight.pipeline import Planner, relight_file
+    from relight.files.pipeline import Planner, relight_file
+    from relight.files.task import Task
     from relight.request import RelightRequest
 
     images = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "openexr-images"

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import relight
-from relight.spaces import working_space
+from relight.colorimetry.spaces import working_space
 
 
 @pytest.mark.parametrize(
@@ -31,7 +31,7 @@ def test_aliases_resolve_to_the_same_space():
 
 
 def test_space_list_holds_only_scene_linear_spaces():
-    names = relight.spaces()
+    names = relight.list_spaces()
     assert "ACEScg" in names and "Linear Rec.709 (sRGB)" in names
     assert "ACEScct" not in names and "Raw" not in names
 
@@ -47,7 +47,7 @@ def test_missing_config_file_is_a_clear_error(tmp_path):
 
 def test_matrices_are_read_in_double_precision_not_probed_in_float32():
     # the chain ACEScg -> ACES2065-1 is read from the processor's ops, so it inverts to the last digits
-    from relight.spaces import _matrix, load_config
+    from relight.colorimetry.spaces import _matrix, load_config
 
     cfg = load_config()
     there, back = _matrix(cfg, "ACEScg", "ACES2065-1"), _matrix(cfg, "ACES2065-1", "ACEScg")
@@ -100,7 +100,7 @@ def _apply(cpu, values):
 
 @pytest.mark.parametrize(("encoded", "linear"), sorted(CURVE_THEN_MATRIX.items()))
 def test_a_curve_then_matrix_chain_is_linearised(encoded, linear):
-    from relight.spaces import linear_counterpart, linearisation, load_config
+    from relight.colorimetry.spaces import linear_counterpart, linearisation, load_config
 
     cfg = load_config()
     curve, matrix = linearisation(encoded, cfg)
@@ -127,7 +127,7 @@ def test_a_curve_then_matrix_chain_is_linearised(encoded, linear):
     ],
 )
 def test_other_chains_are_not_linearised(name):
-    from relight.spaces import linearisation
+    from relight.colorimetry.spaces import linearisation
 
     assert linearisation(name) is None
 
@@ -135,7 +135,7 @@ def test_other_chains_are_not_linearised(name):
 def test_a_space_with_a_3d_lut_is_not_linearised():
     import PyOpenColorIO as ocio
 
-    from relight.spaces import BUILTIN_CONFIG, linearisation
+    from relight.colorimetry.spaces import BUILTIN_CONFIG, linearisation
 
     cfg = ocio.Config.CreateFromBuiltinConfig(BUILTIN_CONFIG)  # a copy of its own, not the cached one
     lut = ocio.Lut3DTransform(gridSize=2)
@@ -156,13 +156,13 @@ def test_a_curve_then_matrix_space_is_refused_naming_its_linear_counterpart():
     message = str(err.value)
     assert message.startswith("not a scene-linear colour space 'ARRI LogC3 (EI800)': a log curve over the primaries")
     assert "--space 'Linear ARRI Wide Gamut 3' --input-space 'ARRI LogC3 (EI800)'" in message
-    assert message.endswith(", ".join(relight.spaces()))  # still lists the working spaces
+    assert message.endswith(", ".join(relight.list_spaces()))  # still lists the working spaces
     with pytest.raises(ValueError, match=r"not a scene-linear colour space 'ACEScc'; working spaces"):
         working_space("ACEScc")  # no curve + matrix chain: only the list
 
 
 def test_the_suggested_space_and_input_space_relight_the_linearised_pixels():
-    from relight.spaces import linearisation
+    from relight.colorimetry.spaces import linearisation
 
     encoded = np.random.default_rng(1).uniform(0.1, 0.8, (16, 3)).astype(np.float32)
     plan = relight.plan_relight(
@@ -187,7 +187,7 @@ def test_camera_gamuts_take_the_matrix_the_config_builds(name, vendor):
     its view transform), as OCIO's processor applies it: not the vendor's primaries, which it differs from."""
     import PyOpenColorIO as ocio
 
-    from relight.spaces import XYZ_D65, load_config
+    from relight.colorimetry.spaces import XYZ_D65, load_config
 
     cfg = load_config()
     flat = np.eye(3, dtype=np.float32).copy()

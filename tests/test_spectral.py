@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import relight
+from relight.colorimetry.illuminants import resolve
 from relight.engine import plan_relight
-from relight.illuminants import resolve
 from relight.methods import spectral
 
 CMFS = "CIE 1931 2 Degree Standard Observer"
@@ -35,7 +35,7 @@ def grid():
 def truth(reflectances, wavelengths, light, ws):
     """Working-space colours of reflectances (N, m) at ``wavelengths`` under a named light, computed here
     from colour-science's data: x̄ȳz̄ → RGB per channel, scaled so a white reflector gives the light's RGB
-    as relight.illuminants resolves it (D65 = (1, 1, 1), Y = 1)."""
+    as relight.colorimetry.illuminants resolves it (D65 = (1, 1, 1), Y = 1)."""
     import colour
 
     obs = colour.MSDS_CMFS[CMFS]
@@ -202,7 +202,7 @@ def test_lights_without_spd_get_one_clear_line(method):
 
 
 def test_registry_lists_the_spectral_methods():
-    listed = {m.name: m for m in relight.methods()}
+    listed = {m.name: m for m in relight.list_methods()}
     assert all(listed[name].needs == "SPDs" for name in SPECTRAL)
     assert relight.get_method("Spectral-Fit").name == "spectral-fit"
 

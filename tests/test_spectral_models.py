@@ -4,9 +4,10 @@ against the full 76-sample solution (measured, not assumed), and its two ends.""
 import numpy as np
 import pytest
 
-from relight.radiosity import study
-from relight.render import chooser, direct, scene
-from relight.render import representations as reps
+from relight.scenes import chooser
+from relight.scenes.radiosity import study
+from relight.scenes.render import direct, scene
+from relight.scenes.render import representations as reps
 
 LIGHTS = [("cornell", "white"), ("cornell", "cyan"), ("cornell", "cornell"), ("lounge", "white")]
 
@@ -77,7 +78,7 @@ def test_direct_chooser_meets_its_tolerance_against_the_full_render(light, rec70
     choice = chooser.choose_direct(sc, sp, 1.0, rec709)
     out = direct.render(sc, {"pick": choice.rep, "full": reps.full(sp)}, size=(48, 48), light_samples=1)
     m = direct.lit(out["full"])
-    from relight.render import sheet
+    from relight.scenes.render import sheet
 
     _, stats = sheet.compare({k: v["rgb"] for k, v in out.items()}, "full", m, sp.cm)
     assert stats["pick"]["max"] <= 1.0, (choice.rep.name, choice.estimate, stats)

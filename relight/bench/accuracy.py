@@ -43,7 +43,7 @@ def variants() -> list[dict]:
     """Every registered method, then bilinear variants: the paper's preset and blends toward classical."""
     import relight
 
-    out = [dict(label=m.name, method=m.name, needs=m.needs) for m in relight.methods()]
+    out = [dict(label=m.name, method=m.name, needs=m.needs) for m in relight.list_methods()]
     computed = relight.coefficients(data.SPACE)
     paper = relight.coefficients("iso_rgb_rr5227")
     out += [
@@ -103,7 +103,7 @@ def _grouped(de: np.ndarray, labels: np.ndarray) -> dict[str, dict]:
 
 def rgb_only(light):
     """The same light without its spectrum: what a method sees when it is given as r,g,b."""
-    from relight.illuminants import Illuminant
+    from relight.colorimetry.illuminants import Illuminant
 
     return Illuminant(",".join(f"{v:.6g}" for v in light.rgb), light.rgb)
 
@@ -141,8 +141,8 @@ def _task(v: dict, mode: str, pairs, lights, truths, set_labels, ws, choices: co
 
 def run(quick: bool = False, log=print) -> dict:
     """Both tasks in both modes for every variant: {"results": [row, ...], "auto_choices": {...}, ...}."""
-    from relight.illuminants import resolve
-    from relight.spaces import working_space
+    from relight.colorimetry.illuminants import resolve
+    from relight.colorimetry.spaces import working_space
 
     ws = working_space(data.SPACE)
     sets = data.evaluation_sets(quick)

@@ -71,7 +71,7 @@ def conditioning_map(path: str, n: int = 200) -> None:
     import colour
 
     import relight
-    from relight.spaces import working_space
+    from relight.colorimetry.spaces import working_space
 
     from . import data
     from .stability import divisor_rgb, xy_grid

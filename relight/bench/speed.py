@@ -68,8 +68,8 @@ def run(variants: list[dict], quick: bool = False, log=print) -> dict:
     image = np.random.default_rng(2004).random((h, w, 3), dtype=np.float32)
     out = np.empty_like(image)
     src, dst = PAIR
-    from relight.illuminants import resolve
-    from relight.spaces import working_space
+    from relight.colorimetry.illuminants import resolve
+    from relight.colorimetry.spaces import working_space
 
     ws = working_space(data.SPACE)
     rgb_pair = tuple(tuple(resolve(x, ws, cmfs=data.CMFS).rgb) for x in PAIR)  # the same lights as r,g,b
@@ -140,9 +140,9 @@ def side_by_side(image, out, n: int, log=print) -> list[dict]:
     import cv2
     import PyOpenColorIO as ocio
 
+    from relight.colorimetry.spaces import working_space
     from relight.engine import plan_relight
-    from relight.operators import apply_matrix
-    from relight.spaces import working_space
+    from relight.maths.operators import apply_matrix
 
     mpix = image.shape[0] * image.shape[1] / 1e6
     m = plan_relight(*PAIR, space=data.SPACE).matrix
@@ -167,7 +167,7 @@ def side_by_side(image, out, n: int, log=print) -> list[dict]:
     add("OCIO CPU processor, PackedImageDesc, in place", lambda: cpu.apply(ocio.PackedImageDesc(buf2, w, h, 3)))
     ws = working_space(data.SPACE)
     xyz = image @ ws.rgb_to_xyz.T.astype(np.float32)
-    from relight.illuminants import resolve
+    from relight.colorimetry.illuminants import resolve
 
     xyz_s = ws.rgb_to_xyz @ resolve(PAIR[0], ws).rgb
     xyz_t = ws.rgb_to_xyz @ resolve(PAIR[1], ws).rgb

@@ -63,7 +63,7 @@ def _blown(out, scale) -> np.ndarray:
 
 
 def monochromatic(methods, refl, ws) -> list[dict]:
-    from relight.illuminants import resolve
+    from relight.colorimetry.illuminants import resolve
 
     d65 = resolve("D65", ws, cmfs=data.CMFS)
     c_white = data.truth(refl, d65, ws)
@@ -128,7 +128,7 @@ def divisor_rgb(xy: np.ndarray, ws) -> np.ndarray:
 
 
 def singular_divisors(refl, ws, n: int) -> list[dict]:
-    from relight.operators import conditioning
+    from relight.maths.operators import conditioning
 
     xy, inside = xy_grid(n)
     rgb = divisor_rgb(xy[inside], ws)
@@ -188,8 +188,8 @@ def singular_divisors(refl, ws, n: int) -> list[dict]:
 
 def scaling(methods, refl, ws) -> list[dict]:
     """Near-black, HDR and NaN/Inf pixels through global plans; light maps for classical and bilinear."""
-    from relight.illuminants import resolve
-    from relight.spaces import working_space
+    from relight.colorimetry.illuminants import resolve
+    from relight.colorimetry.spaces import working_space
 
     src = resolve(PAIR[0], ws, cmfs=data.CMFS)
     c = data.truth(refl, src, ws).astype(np.float32)
@@ -277,13 +277,13 @@ def scaling(methods, refl, ws) -> list[dict]:
 
 def run(quick: bool = False, log=print) -> dict:
     import relight
-    from relight.spaces import working_space
+    from relight.colorimetry.spaces import working_space
 
     ws = working_space(data.SPACE)
     refl = data.evaluation_reflectances(quick)
     from .accuracy import SLOW
 
-    methods = [m.name for m in relight.methods() if not (quick and m.name in SLOW)]  # quick: no slow fits
+    methods = [m.name for m in relight.list_methods() if not (quick and m.name in SLOW)]  # quick: no slow fits
     rows = (
         monochromatic(methods, refl, ws)
         + singular_divisors(refl, ws, 40 if quick else 120)

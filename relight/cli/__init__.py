@@ -4,7 +4,7 @@
 - :mod:`.listings` (coefficients, methods, illuminants), :mod:`.files` (apply, info), :mod:`.ocio`,
   :mod:`.example`, :mod:`.scenes` (render, radiosity), :mod:`.bench`, :mod:`.serve`: each turns the
   parsed arguments into a call of a front's plain function (``relight.example.run``,
-  ``relight.ocio.export``, ``relight.render.render``, ``relight.bench.benchmark``, ...).
+  ``relight.ocio.export``, ``relight.scenes.figures.render``, ``relight.bench.benchmark``, ...).
 
 Errors are typed (:mod:`relight.errors`): :func:`main` prints a :class:`~relight.errors.RelightError` as
 ``relight: error: <message>`` and exits with its ``exit_code`` (1 a failure, 2 a usage error); ``--debug``

@@ -13,9 +13,10 @@ class Parser(argparse.ArgumentParser):
 
 
 def rgb_triple(text: str) -> tuple[float, float, float]:
-    """argparse type for ``r,g,b``: :func:`relight.illuminants.parse_rgb`, with argparse's error."""
+    """argparse type for ``r,g,b``: :func:`relight.colorimetry.illuminants.parse_rgb`, with argparse's error."""
+    from relight.colorimetry.illuminants import parse_rgb  # here, not at the top: --help loads no numpy-side module
+
     from ..errors import UsageError
-    from ..illuminants import parse_rgb  # here, not at the top: --help loads no numpy-side module
 
     try:
         return parse_rgb(text)

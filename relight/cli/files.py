@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 
-from ..errors import OutputExists, RelightError, UsageError, WriteError, safe_text
+from ..errors import RelightError, UsageError, WriteError, safe_text
 
 
 def request_of(args):
@@ -34,11 +34,11 @@ def check_output_names(todo, overwrite: bool, named: bool) -> None:
     """Usage errors found from the names alone, before any file is read: an output that is its input
     (without --overwrite), and, for outputs the user ``named`` (a file or a pattern, not a folder that
     takes each input's name), an extension no image format has."""
-    from ..io import output_format, same_file
+    from relight.files.commit import check_not_the_input
+    from relight.files.io import output_format
 
     for task in todo:
-        if not overwrite and same_file(task.source, task.output):
-            raise OutputExists(f"{task.output}: the output is the input; pass --overwrite to relight it in place")
+        check_not_the_input(task.source, task.output, overwrite)
     for task in {os.path.splitext(t.output)[1].lower(): t for t in todo}.values() if named else ():
         try:
             output_format(task.output)
@@ -55,44 +55,48 @@ def stale_temporaries(todo) -> list:
 
 
 def cmd_apply(args) -> int:
-    """Relight one file, several files into a folder, or a frame sequence; see relight/batch.py.
+    """Relight one file, several files into a folder, or a frame sequence; see relight/batch/runner.py.
 
     Every error is a :class:`relight.errors.RelightError` that :func:`relight.cli.main` reports: a bad
     option, pattern or name and an existing output are usage errors (exit 2, before any file is written),
     a file that fails is exit 1 (one file: its error; a batch: one line per frame, then the summary).
     """
-    from .. import batch, frames
+    from relight.batch import frames, runner
+    from relight.batch.executors import error_line
+    from relight.batch.manifest import Manifest, remove_stale_temporaries, resume
+    from relight.batch.pool import cores
+    from relight.files.pipeline import Planner, relight_file
 
     if args.jobs < 0:
         raise UsageError(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
     if args.overwrite and args.skip_existing:
         raise UsageError("--overwrite and --skip-existing exclude each other")
-    if args.no_fsync:  # relight.commit.durable(); in the environment, so that pool workers inherit it
+    if args.no_fsync:  # relight.files.commit.durable(); in the environment, so that pool workers inherit it
         os.environ["RELIGHT_NO_FSYNC"] = "1"
     request = request_of(args)
-    planner = batch.Planner(request)
+    planner = Planner(request)
     manifest, done, ours = None, [], set()
     todo, is_batch = frames.tasks(args.inputs, args.output, args.frames)
     into_folder = args.output.endswith(("/", os.sep)) or os.path.isdir(args.output)
     check_output_names(todo, args.overwrite, named=not into_folder)
     if is_batch and not args.no_manifest and any(t.frame is not None for t in todo):  # a frame sequence
-        manifest = batch.Manifest.for_tasks(todo)
-        todo, done, ours = batch.resume(todo, planner, manifest)
-    todo, skipped = batch.check_outputs(
+        manifest = Manifest.for_tasks(todo)
+        todo, done, ours = resume(todo, planner, manifest)
+    todo, skipped = runner.check_outputs(
         todo, overwrite=args.overwrite, skip_existing=args.skip_existing, batch=is_batch, ours=ours
     )
     make_folders = is_batch or args.output.endswith(("/", os.sep))
-    batch.remove_stale_temporaries(stale_temporaries(todo))  # left by a run killed mid-write (kill -9)
+    remove_stale_temporaries(stale_temporaries(todo))  # left by a run killed mid-write (kill -9)
 
     if not is_batch:  # one file: its error is the command's error
         if not todo:
             return 0  # --skip-existing and the output exists
         try:
-            written = batch.relight_file(todo[0], planner, overwrite=args.overwrite, make_folders=make_folders)
+            written = relight_file(todo[0], planner, overwrite=args.overwrite, make_folders=make_folders)
         except RelightError:
             raise
-        except OSError as exc:  # creating the output's folder (the file itself is relight.io's WriteError)
-            raise WriteError(batch.error_line(exc, todo[0])) from exc
+        except OSError as exc:  # creating the output's folder (the file itself is relight.files.io's WriteError)
+            raise WriteError(error_line(exc, todo[0])) from exc
         for _, recipe in planner.created:
             if args.verbose:
                 print(recipe.description, file=sys.stderr)
@@ -102,10 +106,10 @@ def cmd_apply(args) -> int:
             print(f"relight: warning: {safe_text(note)}", file=sys.stderr)
         return 0
 
-    jobs = args.jobs or batch.cores()
-    progress = batch.BatchProgress(len(todo) + len(skipped) + len(done), quiet=args.quiet)
+    jobs = args.jobs or cores()
+    progress = runner.BatchProgress(len(todo) + len(skipped) + len(done), quiet=args.quiet)
     try:
-        summary = batch.run(
+        summary = runner.run(
             todo,
             request,
             jobs=jobs,
@@ -122,7 +126,7 @@ def cmd_apply(args) -> int:
             debug=args.debug,
             verbose=args.verbose,
         )
-    except batch.Interrupted as exc:
+    except runner.Interrupted as exc:
         import signal
 
         progress.finish(exc.summary.line() if exc.summary else None)
@@ -141,9 +145,10 @@ def cmd_info(args) -> int:
     is described as cheaply as a small one."""
     from types import SimpleNamespace
 
-    from ..io import read_layout
-    from ..layers import describe, parse_patterns
-    from ..pipeline import input_space, layers_of
+    from relight.files.io import read_layout
+    from relight.files.layers import describe
+    from relight.files.pipeline import input_space, layers_of
+    from relight.request import parse_patterns
 
     flags = SimpleNamespace(
         layers=parse_patterns(args.layers) if args.layers is not None else None,
@@ -170,7 +175,7 @@ def cmd_info(args) -> int:
 
 
 def _formats(spec):
-    from ..metadata import channel_formats
+    from relight.files.metadata import channel_formats
 
     return channel_formats(spec)
 

@@ -8,7 +8,7 @@ from ..errors import RelightError, UsageError
 
 
 def _coefficients(space, args):
-    """``relight.coefficients`` for the command's options; its ValueErrors are the user's (a bad name)."""
+    """``relight.maths.coefficients`` for the command's options; its ValueErrors are the user's (a bad name)."""
     import relight
 
     try:
@@ -67,7 +67,7 @@ def cmd_methods(args) -> int:
 
 
 def cmd_illuminants(args) -> int:
-    from ..illuminants import names
+    from relight.colorimetry.illuminants import names
 
     print("\n".join(names()))
     print("also: r,g,b in the working space, a CCT such as 3200K, an SPD CSV file, or an image map", file=sys.stderr)

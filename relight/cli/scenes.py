@@ -1,5 +1,5 @@
-"""``relight render`` and ``relight radiosity``: :func:`relight.render.render` and
-:func:`relight.render.radiosity`, then the ΔE00 statistics."""
+"""``relight render`` and ``relight radiosity``: :func:`relight.scenes.figures.render` and
+:func:`relight.scenes.figures.radiosity`, then the ΔE00 statistics."""
 
 from __future__ import annotations
 
@@ -35,13 +35,13 @@ def _common(args) -> dict:
 
 def _wrote(args) -> None:
     if not args.quiet:
-        from ..render.sheet import progress
+        from relight.scenes.render.sheet import progress
 
         progress(f"wrote {args.output}")
 
 
 def cmd_render(args) -> int:
-    from ..render import render
+    from relight.scenes.figures import render
 
     _print_stats(render(args.output, light_samples=args.light_samples, **_common(args)))
     _wrote(args)
@@ -49,7 +49,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_radiosity(args) -> int:
-    from ..render import radiosity
+    from relight.scenes.figures import radiosity
 
     stats = radiosity(
         args.output,

@@ -10,12 +10,13 @@ The list is written out here, in order: each family module (:mod:`~relight.metho
 :mod:`~relight.methods.learned`, :mod:`~relight.methods.spectral`, :mod:`~relight.methods.rootpoly`,
 :mod:`~relight.methods.auto`) defines its :class:`Method` objects and imports only its siblings and the
 core (:mod:`~relight.methods.training` holds the protocol's training spectra; the learned methods' fits
-also read :mod:`relight.spaces`); none registers itself, and none imports this module.
+also read :mod:`relight.colorimetry.spaces`); none registers itself, and none imports this module.
 """
 
 from __future__ import annotations
 
-from ..coefficients import canonical_key
+from relight.maths.coefficients import canonical_key
+
 from . import auto, bilinear, cat, classical, learned, learned_bilinear, rootpoly, spectral
 from .base import CACHE_SIZE, LRU, Context, Method, Plan, fmt
 from .bilinear import coefficients_for

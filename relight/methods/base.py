@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from ..coefficients import Coefficients
+    from relight.maths.coefficients import Coefficients
 
 #: Entries each method cache keeps (coefficients per space, fits and auto's decisions per light pair):
 #: the least recently used goes first, so a long-lived worker stays bounded whatever lights it is sent.
@@ -32,7 +32,7 @@ CacheInfo = namedtuple("CacheInfo", "hits misses maxsize currsize")
 class Context:
     """What a method may use besides the two lights."""
 
-    space: object  # relight.spaces.WorkingSpace
+    space: object  # relight.colorimetry.spaces.WorkingSpace
     coefficients: Coefficients | None = None  # for bilinear; computed for the space when None
     threshold: float = 1e-3  # conditioning below which ⊘ is regularised
     cmfs: str = "CIE 1931 2 Degree Standard Observer"

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import warnings
 
-from .. import operators
-from ..coefficients import Coefficients
+from relight.maths import operators
+from relight.maths.coefficients import Coefficients
+
 from .base import LRU, Context, Method, Plan, fmt, is_map, rgb_or_map
 
 #: Coefficients computed per working space (name, RGB->XYZ matrix, observer): bounded, see :class:`LRU`.
@@ -16,7 +17,7 @@ def coefficients_for(ctx: Context) -> Coefficients:
     """The context's coefficients, else those computed for its working space (cached per matrix)."""
     if ctx.coefficients is not None:
         return ctx.coefficients
-    from ..coefficients import for_space
+    from relight.colorimetry.coefficient_table import for_space
 
     key = (ctx.space.name, ctx.space.rgb_to_xyz.tobytes(), ctx.cmfs)
     return COMPUTED.get(key, lambda: for_space(ctx.space, cmfs=ctx.cmfs))

@@ -112,7 +112,8 @@ class TrainingData:
     def __init__(self, pairs: int = PAIRS, seed: int = PAIR_SEED, cmfs: str = CMFS):
         import colour
 
-        from ..spaces import working_space
+        from relight.colorimetry.spaces import working_space
+
         from . import spectral, training
 
         ws = working_space(FIT_SPACE)

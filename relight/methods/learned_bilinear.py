@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import operators
+from relight.maths import operators
+
 from .base import Context, Method, Plan, fmt, global_only
 from .learned import FIT_SPACE, LOSS_SCALE, WARM_PAIRS, WARM_SEED, TrainingData, fitted_array, read_fit
 
@@ -48,7 +49,7 @@ def coherent(params: np.ndarray, start: np.ndarray) -> np.ndarray:
 
 
 def _fit_space():
-    from ..spaces import working_space
+    from relight.colorimetry.spaces import working_space
 
     return working_space(FIT_SPACE)
 

@@ -3,13 +3,13 @@
 Every method here integrates spectra under the two lights' SPDs against the observer, normalised as the
 rest of relight: the RGB colour matching functions are b̄ = M⁻¹ x̄ȳz̄ (M the working space's RGB->XYZ
 matrix), each channel scaled so that D65 is (1, 1, 1), and a light is scaled to luminance Y = 1 (as
-:mod:`relight.illuminants` resolves it). The colour of a reflectance ρ under a light L is then
+:mod:`relight.colorimetry.illuminants` resolves it). The colour of a reflectance ρ under a light L is then
 
     F_L(ρ)_c = Σ_λ ρ(λ) L(λ) b̄_c(λ) / k_L,    k_L = Y of Σ_λ L(λ) b̄(λ),
 
 so a perfect white reflector under L gives exactly L's RGB. Spectra (lights, reflectances, bases) are
 interpolated linearly onto the observer's 1 nm grid and held constant beyond their ends, as
-:mod:`relight.illuminants` does.
+:mod:`relight.colorimetry.illuminants` does.
 
 Methods (:data:`METHODS`; all need SPDs; per-pixel light maps are refused, as by the CAT methods):
 
@@ -29,7 +29,8 @@ import functools
 
 import numpy as np
 
-from ..coefficients import resolve_cmfs
+from relight.maths.coefficients import resolve_cmfs
+
 from .base import LRU, Context, Method, Plan, global_only
 
 #: Pixels processed at once by the per-pixel Smits kernel (bounds its temporaries to a few tens of MB).
@@ -98,7 +99,7 @@ def light_on_grid(light, cmfs: str) -> np.ndarray:
 def colours_under(reflectances: np.ndarray, spd: np.ndarray, space, cmfs: str) -> np.ndarray:
     """F_L(ρ): working-space RGB (N, 3) of reflectances (N, n) on the observer's grid under the SPD (n,).
 
-    A perfect white reflector gives the light's RGB as :func:`relight.illuminants.resolve` computes it.
+    A perfect white reflector gives the light's RGB as :func:`relight.colorimetry.illuminants.resolve` computes it.
     """
     bbar = rgb_cmfs(space, cmfs)
     light = bbar @ spd
@@ -136,7 +137,7 @@ def _rec709_to_xyz() -> np.ndarray:
     """Linear Rec.709/sRGB primaries, D65 (x 0.3127, y 0.3290) -> XYZ: the space both bases are defined in."""
     import colour
 
-    from ..spaces import XYZ_D65
+    from relight.colorimetry.spaces import XYZ_D65
 
     primaries = colour.models.RGB_COLOURSPACE_BT709.primaries
     return _readonly(colour.normalised_primary_matrix(primaries, colour.XYZ_to_xy(XYZ_D65)))

@@ -5,7 +5,7 @@ Smits: one pass over interleaved (N, 3) rows: the pixel's reflectance estimate i
 non-zero basis weights (smallest channel -> white, middle - smallest -> the secondary opposite the
 smallest channel, largest - middle -> the primary of the largest), and the relit colour
 ``gain * c + D @ w``. It equals :func:`relight.methods.spectral.smits_weights` followed by the matrix product,
-without the (N, 7) weights in memory. ``fastmath`` keeps IEEE NaN/Inf (as :mod:`relight.kernels`).
+without the (N, 7) weights in memory. ``fastmath`` keeps IEEE NaN/Inf (as :mod:`relight.maths.kernels`).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ..kernels import FAST
+from relight.maths.kernels import FAST
 
 
 @numba.njit(parallel=True, fastmath=FAST, cache=True)

@@ -51,13 +51,24 @@ def annotate(group, name: str, description: str, in_space: str, out_space: str |
     return group
 
 
+#: The significant digits of an op's values that its id digests: a transform computed on another CPU differs
+#: in the 15th or 16th digit (float repr), which must not change the id; 9 digits are far below any visible
+#: difference (the matrices are exact to about 1e-15).
+ID_DIGITS = 9
+
+
 def _digest(group) -> str:
-    """The ops' values: the id changes when the transform does."""
+    """The ops' values to :data:`ID_DIGITS` significant digits: the id changes when the transform does."""
     parts = []
     for t in group:
         values = t.getMatrix() if hasattr(t, "getMatrix") else (t.getData() if hasattr(t, "getData") else ())
-        parts.append(f"{t}:{','.join(repr(float(v)) for v in values)}")
+        parts.append(f"{type(t).__name__}:{','.join(_rounded(v) for v in values)}")
     return hashlib.blake2b(";".join(parts).encode(), digest_size=16).hexdigest()
+
+
+def _rounded(value) -> str:
+    text = f"{float(value):.{ID_DIGITS}g}"
+    return "0" if float(text) == 0 else text  # -0 and 0 are one value
 
 
 def matrix_group(m: np.ndarray, name: str, description: str, descriptor: str, *, lmt: bool = False):

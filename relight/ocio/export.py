@@ -99,7 +99,7 @@ def base_config(config=None, looks=()) -> Base:
     """The config to extend: ``config``, else the one the requests name, else ``$OCIO``, else :data:`BASE_CONFIG`."""
     import PyOpenColorIO as ocio
 
-    from ..spaces import URI_SCHEME, load_config
+    from relight.colorimetry.spaces import URI_SCHEME, load_config
 
     if config is None:
         named = {str(lk.request.config) for lk in looks if lk.request.config is not None}
@@ -137,7 +137,7 @@ def build(
     """Check and plan every look and extend a copy of the base config (:func:`base_config`) with them.
 
     ``looks``: :class:`~relight.ocio.looks.Look` items, ``(request, name)`` pairs, or bare requests.
-    ``primaries``: a statement (``'SPACE=PRIMARIES'``, :mod:`relight.stated_primaries`) for a config
+    ``primaries``: a statement (``'SPACE=PRIMARIES'``, :mod:`relight.colorimetry.stated_primaries`) for a config
     with no route to XYZ; alone (no looks) it exports the config with that route. ``bake``: bake
     per-pixel methods into a LUT (``bake_size``, ``bake_layout``: :func:`relight.ocio.bake.bake`).
     ``flavour``: ``smpte`` or ``academy`` CLFs. ``mode``: ``config``, ``fragment`` or ``clf``. Raises
@@ -159,7 +159,7 @@ def build(
     base = base_config(config, looks)
     cfg_in = base.config
     if primaries is not None:
-        from ..stated_primaries import with_stated_primaries
+        from relight.colorimetry.stated_primaries import with_stated_primaries
 
         cfg_in = with_stated_primaries(cfg_in, primaries)
         base = dataclasses.replace(base, config=cfg_in)
@@ -187,7 +187,7 @@ def build(
 
 def check_looks(looks, cfg, *, files: bool = True) -> list[tuple]:
     """``(request, name)`` for each look, every request checked and every name valid and new."""
-    from ..spaces import working_space
+    from relight.colorimetry.spaces import working_space
 
     seen = {lk.getName() for lk in cfg.getLooks()}
     named = []
@@ -209,7 +209,7 @@ def add_relight(out: Export, request, name: str, clf: str, *, bake: dict | None 
     the options of :func:`relight.ocio.bake.bake` for a per-pixel plan (None: refuse one)."""
     import PyOpenColorIO as ocio
 
-    from ..spaces import conversion_matrix
+    from relight.colorimetry.spaces import conversion_matrix
 
     cfg = out.config
     plan = plan_look(request, cfg, bake=bake is not None)

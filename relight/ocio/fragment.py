@@ -72,7 +72,7 @@ def fragment_config(export, search_path: str):
     """The input config of the merge: the looks, and the colour spaces and roles they need."""
     import PyOpenColorIO as ocio
 
-    from ..spaces import ACES_ROLE, XYZ_ROLE
+    from relight.colorimetry.spaces import ACES_ROLE, XYZ_ROLE
 
     base = export.base.config
     frag = ocio.Config.CreateRaw()

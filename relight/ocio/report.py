@@ -28,11 +28,11 @@ def spaces_report(config=None, *, primaries=None) -> dict:
     """
     import PyOpenColorIO as ocio
 
-    from ..spaces import config_name, load_config, route_for, spaces, xyz_routes
+    from relight.colorimetry.spaces import config_name, load_config, route_for, spaces, xyz_routes
 
     cfg = load_config(config)
     if primaries is not None:
-        from ..stated_primaries import with_stated_primaries
+        from relight.colorimetry.stated_primaries import with_stated_primaries
 
         cfg = with_stated_primaries(cfg, primaries)
     roles = {r: cfg.getRoleColorSpace(r) for r in ROLES}

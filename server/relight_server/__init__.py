@@ -4,7 +4,7 @@
 - :mod:`.limits`: the limits, from flags, ``RELIGHT_SERVER_*`` variables or defaults;
 - :mod:`.app`: the endpoints; :mod:`.uploads`: streamed, size- and magic-checked uploads;
 - :mod:`.problems`: RFC 9457 problem documents, one type per error type of :mod:`relight.errors`;
-- :mod:`.workers`: admission control, deadlines and the workers' health over :class:`relight.pool.WorkerPool`;
+- :mod:`.workers`: admission control, deadlines and the workers' health over :class:`relight.batch.pool.WorkerPool`;
 - :mod:`.jobs`: what runs in the workers (header checks, the relight of one file, the OCIO export);
 - :mod:`.connections`: the HTTP connections under the app (uvicorn's h11 protocol with header timeout,
   connection limit, early replies that close, problem documents), rate-limited logs, the client going away;

@@ -282,7 +282,7 @@ async def methods_endpoint(request: Request) -> list[dict]:
     _service(request).authorise(request)
     import relight
 
-    return [{"name": m.name, "needs": m.needs, "summary": m.summary} for m in relight.methods()]
+    return [{"name": m.name, "needs": m.needs, "summary": m.summary} for m in relight.list_methods()]
 
 
 @router.get(
@@ -426,14 +426,14 @@ def _openapi(app: FastAPI, secured: bool) -> dict:
 def _spaces() -> list[str]:
     import relight
 
-    return relight.spaces()
+    return relight.list_spaces()
 
 
 @functools.lru_cache(maxsize=1)
 def _names() -> list[str]:
     import relight
 
-    return relight.illuminants()
+    return relight.list_illuminants()
 
 
 def _warm_parent() -> None:

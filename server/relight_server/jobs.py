@@ -1,6 +1,6 @@
 """What runs in the service's worker processes: untrusted files are decoded where a crash harms only a worker.
 
-The workers are :class:`relight.pool.WorkerPool`'s (spawned, an address-space limit, a share of the
+The workers are :class:`relight.batch.pool.WorkerPool`'s (spawned, an address-space limit, a share of the
 cores, dying with the server). :func:`init_worker` is their initializer: a heartbeat thread (the server
 replaces an idle worker that stops writing it), OpenImageIO's ``try_all_readers`` off (the reader is the
 one the magic-chosen extension names) and its ``limits:*`` set to the service's, then a warm-up so the
@@ -178,7 +178,7 @@ def check_header(path: str, expected_format: str, limits: Limits) -> tuple[str, 
     """The file's format and specs from its header alone; a typed error if it breaks a limit or the
     allow-list (:class:`LimitExceeded`, :class:`UnsupportedInput`, :class:`InputError`). The pixel limit
     is for the whole file: every part and MIP level together."""
-    from relight.io import read_header
+    from relight.files.io import read_header
 
     with _header_limits_off():
         format_name, specs = read_header(path)
@@ -220,7 +220,7 @@ def decoded_bytes(specs) -> int:
 def working_memory(format_name: str, specs, recipe) -> tuple[int, str]:
     """The estimated peak memory of relighting this file (bytes) and how it is relit (a key of
     :data:`WORKING_MEMORY`); ``recipe`` is the plan of its first colour part, or None."""
-    from relight.stream import streamable
+    from relight.files.stream import streamable
 
     if recipe is not None and recipe.matrix is not None:
         how = "streamed" if streamable(format_name, specs) else "matrix"
@@ -234,7 +234,7 @@ def check_memory(path: str, format_name: str, specs, planner, limits: Limits) ->
     its header and its plan (planned from the header; nothing decoded)."""
     import numpy as np
 
-    from relight.pipeline import recipe_for
+    from relight.files.pipeline import recipe_for
 
     with _header_limits_off():
         recipe = recipe_for(path, planner)
@@ -253,7 +253,7 @@ def check_memory(path: str, format_name: str, specs, planner, limits: Limits) ->
 @functools.lru_cache(maxsize=PLANNER_CACHE)
 def _planner(request: RelightRequest):
     """The planner of a request: its matrices are planned once per input space and reused (an LRU)."""
-    from relight.pipeline import Planner
+    from relight.files.pipeline import Planner
 
     return Planner(request)
 
@@ -262,7 +262,7 @@ def _convert_pixel_type(path: str, pixel_type: str) -> None:
     """Rewrite ``path`` with every half/float/double channel stored as ``pixel_type``; integers kept."""
     import OpenImageIO as oiio
 
-    from relight.io import read_image, write_image
+    from relight.files.io import read_image, write_image
 
     image = read_image(path, require_colour=False)
     for part in image.parts:
@@ -279,8 +279,8 @@ def _convert_pixel_type(path: str, pixel_type: str) -> None:
 @_typed
 def relight_job(src: str, dst: str, expected_format: str, request: RelightRequest, pixel_type: str | None) -> dict:
     """Check the header, relight ``src`` into ``dst`` as ``relight apply`` would, optionally convert."""
-    from relight.frames import Task
-    from relight.pipeline import relight_file
+    from relight.files.pipeline import relight_file
+    from relight.files.task import Task
 
     format_name, specs = check_header(src, expected_format, _LIMITS)
     planner = _planner(request)
@@ -327,9 +327,9 @@ def _warm_up() -> None:
     import numpy as np
     import OpenImageIO as oiio
 
-    from relight.frames import Task
-    from relight.io import Image, Part, write_image
-    from relight.pipeline import relight_file
+    from relight.files.io import Image, Part, write_image
+    from relight.files.pipeline import relight_file
+    from relight.files.task import Task
 
     try:
         with tempfile.TemporaryDirectory(prefix="relight-warm-") as tmp:

@@ -13,7 +13,7 @@ import argparse
 import os
 from dataclasses import dataclass, fields
 
-from relight.pool import cores
+from relight.batch.pool import cores
 
 ENV_PREFIX = "RELIGHT_SERVER_"
 API_KEY_ENV = "RELIGHT_SERVER_API_KEY"  # the bearer token; never a flag (it would show in `ps`)

@@ -165,8 +165,8 @@ async def page() -> FileResponse:
 async def page_settings(request: Request) -> dict:
     service = _service(request)
     service.authorise(request)
-    from relight.coefficients import PRESETS
-    from relight.illuminants import CCT_RANGE_K
+    from relight.colorimetry.illuminants import CCT_RANGE_K
+    from relight.maths.coefficients import PRESETS
 
     display, names = await _in_thread(_views)
     default_space, input_spaces = await _in_thread(_spaces)

@@ -35,7 +35,7 @@ ORIGINAL = "original"  # a panel without relight
 
 def _image(src: str, expected_format: str):
     """The checked, decoded file."""
-    from relight.io import read_image
+    from relight.files.io import read_image
 
     jobs.check_header(src, expected_format, jobs._LIMITS)
     return read_image(src)
@@ -43,10 +43,10 @@ def _image(src: str, expected_format: str):
 
 def _layers(spec) -> tuple[dict, dict]:
     """``({prefix: channels} of the colour layers, {prefix: reason} of the data layers)`` of a part, as
-    ``relight apply`` decides them by default (:func:`relight.layers.decide`): a preview shows what a
+    ``relight apply`` decides them by default (:func:`relight.files.layers.decide`): a preview shows what a
     relight does, and a data layer (Cryptomatte, P, N, ids...) is copied, not relit."""
-    from relight.io import colour_channel_groups
-    from relight.layers import decide
+    from relight.files.io import colour_channel_groups
+    from relight.files.layers import decide
 
     decided = {layer.channels: layer for layer in decide(spec)}
     colour, data = {}, {}
@@ -90,7 +90,7 @@ def downscale(rgb: np.ndarray, long_edge: int) -> np.ndarray:
 def _space(image, part: int, given: str | None) -> tuple[object, str]:
     """The part's colour space and why, by the policy of ``relight apply`` (pipeline.input_space): a name
     of the config, or the RGB the file's own chromaticities define (an object with ``rgb_to_xyz()``)."""
-    from relight.pipeline import input_space
+    from relight.files.pipeline import input_space
 
     return input_space(image.parts[part].spec, image.format_name, given)
 
@@ -109,7 +109,7 @@ def _relit(rgb: np.ndarray, request: RelightRequest | None, space, reason: str) 
 
 
 def _config():
-    from relight.spaces import load_config
+    from relight.colorimetry.spaces import load_config
 
     return load_config(None)
 
@@ -143,7 +143,7 @@ def _apply(processor, flat: np.ndarray) -> None:
 def _to_display_linear(rgb: np.ndarray, space, config) -> np.ndarray:
     """(N, 3) float32 scene-linear Rec.709 from pixels in ``space``: through OCIO for a name of the config
     (linearised if encoded), through its RGB -> XYZ matrix for a file's own chromaticities."""
-    from relight.spaces import working_space
+    from relight.colorimetry.spaces import working_space
 
     flat = np.ascontiguousarray(rgb, dtype=np.float32).reshape(-1, 3).copy()
     if not isinstance(space, str):
@@ -195,7 +195,7 @@ def delta_e00(a: np.ndarray, b: np.ndarray, space, exposure: float) -> np.ndarra
     (scene-linear Rec.709 × 2^exposure, so display white is L* 100), as the example sheet's."""
     import colour
 
-    from relight.spaces import working_space
+    from relight.colorimetry.spaces import working_space
 
     config = _config()
     m = working_space(DISPLAY_LINEAR).rgb_to_xyz * 2.0**exposure
@@ -210,10 +210,10 @@ def delta_e00(a: np.ndarray, b: np.ndarray, space, exposure: float) -> np.ndarra
 @jobs._typed
 def info_job(src: str, expected_format: str) -> dict:
     """The file's parts (width, height, channels, their types, colour and data layers) and its colour space."""
-    from relight.metadata import channel_formats
-    from relight.pipeline import input_space
+    from relight.files.metadata import channel_formats
+    from relight.files.pipeline import input_space
 
-    format_name, specs = jobs.check_header(src, expected_format, jobs._LIMITS)  # relight.io.read_header
+    format_name, specs = jobs.check_header(src, expected_format, jobs._LIMITS)  # relight.files.io.read_header
     parts = []
     for i, spec in enumerate(specs):
         space, reason = input_space(spec, format_name)

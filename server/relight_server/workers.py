@@ -1,6 +1,6 @@
 """The service's side of the worker pool: admission control, the per-request deadline, the workers' health.
 
-The processes are :class:`relight.pool.WorkerPool`'s (the one crash-tolerant pool of relight): ``jobs``
+The processes are :class:`relight.batch.pool.WorkerPool`'s (the one crash-tolerant pool of relight): ``jobs``
 spawned workers, each with ``cores / jobs`` threads and the service's memory limit, initialised by
 :func:`relight_server.jobs.init_worker`. A worker that dies (a decoder's crash, the OOM killer, ``kill``)
 fails only the job it held and is replaced; a job past its request's deadline has its worker stopped
@@ -26,8 +26,8 @@ import signal
 import sys
 import time
 
+from relight.batch.pool import JobTimeout, WorkerPool, cores
 from relight.errors import ServiceFault, WorkerDied
-from relight.pool import JobTimeout, WorkerPool, cores
 
 from . import jobs
 from .connections import client_gone

@@ -12,7 +12,7 @@ oiio = pytest.importorskip("OpenImageIO")
 pytest.importorskip("fastapi")
 
 from relight import errors  # noqa: E402
-from relight.io import Image, Part, write_image  # noqa: E402
+from relight.files.io import Image, Part, write_image  # noqa: E402
 from relight.request import RelightRequest  # noqa: E402
 from relight_server import jobs  # noqa: E402
 from relight_server.limits import Limits  # noqa: E402

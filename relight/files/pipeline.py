@@ -1,0 +1,425 @@
+"""One file's relight: the input space policy, the plan per colour space and size, and the file pipeline.
+
+:class:`Planner` plans a :class:`relight.request.RelightRequest` once per input colour space and image
+size (the lights resolved and the matrix computed once, not per file) and keeps the :class:`Recipe`
+for the next frames; :func:`relight_file` reads one file, relights the colour layers of every part (the
+layer policy, :mod:`relight.files.layers`), converts it for the output's format (:mod:`relight.files.outputs`) and
+writes it atomically. The batch runner (:mod:`relight.batch.runner`), its workers and the service all relight
+files through these.
+
+Non-finite values: a matrix that is diagonal (``classical``, and any method whose lights make it so)
+scales each channel alone and leaves NaN and Inf as they were, bit for bit; a full matrix would mix a
+non-finite channel into the pixel's others (0 x Inf is NaN), so a pixel with a non-finite colour channel
+keeps its colour channels as they were, and so does every per-pixel method. No numpy warning is shown.
+
+Nothing heavy is imported at module level: ``relight --help`` must stay instant.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+from relight.errors import UnsupportedInput, UsageError, WriteError, safe_text
+from relight.files.task import Task
+from relight.request import RelightRequest
+
+__all__ = ["Planner", "Recipe", "apply_to_channels", "input_space", "layers_of", "probe", "recipe_for", "relight_file"]
+
+
+DEFAULT_FILE_SPACES = {"png": "srgb_tx", "jpeg": "srgb_tx", "bmp": "srgb_tx", "targa": "srgb_tx"}
+DEFAULT_LINEAR_SPACE = "lin_rec709"  # OpenEXR's default chromaticities; also for HDR and float TIFF
+
+
+def input_space(spec, format_name: str, given: str | None = None) -> tuple:
+    """The pixels' colour space and why: ``given`` (--input-space), else the metadata, else a default.
+
+    The space is a name of the OCIO config, or a :class:`relight.files.metadata.FileSpace` when the file's own
+    chromaticities match no known space: the pixels are relit through the RGB those define.
+    """
+    from relight.files.metadata import detected_space, file_space
+
+    if given:
+        return given, "--input-space"
+    name, reason = detected_space(spec, format_name)
+    if name:
+        return name, reason
+    own = file_space(spec)
+    if own is not None:
+        return own, f"{reason}: relit through the RGB they define, written back in it"
+    default = DEFAULT_FILE_SPACES.get(format_name, DEFAULT_LINEAR_SPACE)
+    return default, f"{reason}; default for {format_name} files"
+
+
+@dataclass
+class Recipe:
+    """A planned relight for one input space (and image size, for image-map lights), ready to apply."""
+
+    matrix: object  # numpy (3, 3), or None when the relight is not one matrix
+    interop: str | None  # colorInteropID of the output pixels (those of the input space)
+    attributes: dict
+    warnings: tuple[str, ...]
+    description: str
+    plan: object = None  # the RelightPlan; not sent to worker processes when the matrix is enough
+    any_shape: bool = True  # no image-map light: the same for every image size
+    notes: tuple[str, ...] = ()  # what one file's output lost, when --allow-loss let it (relight_file's copy)
+
+    def apply(self, pixels, channels, watch=None) -> None:
+        """Relight ``pixels[..., channels]`` of an (H, W, C) part in place; NaN and Inf as the module says.
+        ``watch`` (e.g. a :class:`relight.files.outputs.Overflow`) is shown the relit colour."""
+        if self.matrix is not None:
+            apply_to_channels(pixels, channels, self.matrix, watch=watch)
+        else:
+            _per_pixel(pixels, list(channels), self.plan.apply, watch)
+
+    def portable(self) -> Recipe | None:
+        """A copy that can go to another process, or None."""
+        return dataclasses.replace(self, plan=None) if self.matrix is not None else None
+
+
+def apply_to_channels(image, channels, m, *, rows: int = 4, watch=None):
+    """``m @ image[..., channels]`` in place for an (H, W, C) array, non-finite values kept (module docstring);
+    ``watch(rgb)``, when given, sees each band's relit colour (an (rows, W, 3) copy).
+
+    A band of rows at a time (a copy of one band's colour at most), with numpy rather than numba, whose
+    0.3 s start is more than a whole 4K frame takes here (benchmarks/bench_files.py). A band whose sum is
+    finite holds no NaN or Inf and takes the plain product; only the others look for them.
+    """
+    import math
+
+    import numpy as np
+
+    m = np.asarray(m, dtype=np.float64)
+    diagonal = not np.any(m - np.diag(np.diagonal(m)))
+    gains, mt = np.diagonal(m).astype(image.dtype), m.astype(image.dtype).T
+    idx = list(channels)
+    with np.errstate(all="ignore"):  # a finite value taken past the type's range is Inf, without a warning
+        for y in range(0, image.shape[0], rows):
+            band = image[y : y + rows]
+            rgb = band[..., idx]  # a copy of the band's colour channels
+            if math.isfinite(float(rgb.sum())):
+                if diagonal:
+                    np.multiply(rgb, gains, out=rgb)
+                else:
+                    np.matmul(rgb, mt, out=rgb)
+            else:
+                _keeping_non_finite(rgb, gains if diagonal else mt, diagonal)
+            if watch is not None:
+                watch(rgb)
+            band[..., idx] = rgb
+    return image
+
+
+def _keeping_non_finite(rgb, m, diagonal: bool) -> None:
+    """The product of a band that holds NaN or Inf: those values as they were (diagonal), or those
+    pixels' colour as it was (a full matrix, which would spread them over the pixel's channels)."""
+    import numpy as np
+
+    before = rgb.copy()
+    keep = ~np.isfinite(before)
+    if not diagonal:
+        keep = np.broadcast_to(keep.any(axis=-1, keepdims=True), keep.shape)
+    if diagonal:
+        np.multiply(rgb, m, out=rgb)
+    else:
+        np.matmul(before, m, out=rgb)
+    np.copyto(rgb, before, where=keep)
+
+
+def _per_pixel(pixels, idx: list[int], relight, watch=None) -> None:
+    """``pixels[..., idx] = relight(pixels[..., idx])``, pixels with a non-finite colour channel kept."""
+    import numpy as np
+
+    rgb = pixels[..., idx]
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        relit = np.asarray(relight(rgb), dtype=pixels.dtype)
+        bad = ~np.isfinite(rgb).all(axis=-1)
+    relit[bad] = rgb[bad]
+    if watch is not None:
+        watch(relit)
+    pixels[..., idx] = relit
+
+
+class Planner:
+    """Plans the relight once per (input space, image size) and keeps it for the next frames."""
+
+    def __init__(self, settings: RelightRequest, recipes: dict | None = None):
+        self.settings = settings
+        self.recipes: dict = dict(recipes or {})
+        self._config = None
+        self.created: list[tuple[tuple, Recipe]] = []  # planned here, in order (for -v and warnings)
+
+    @property
+    def config(self):
+        if self._config is None:
+            from relight.colorimetry.spaces import load_config
+
+            try:
+                self._config = load_config(self.settings.config)
+            except UsageError:
+                raise
+            except ValueError as exc:  # a config OCIO cannot load: wrong for every frame
+                raise UsageError(safe_text(exc)) from None
+        return self._config
+
+    def space_of(self, spec, format_name: str, path) -> tuple[str, str]:
+        return input_space(spec, format_name, self.settings.input_space)
+
+    def recipe(self, space, reason: str, shape, path=None) -> Recipe:
+        """The recipe for pixels in ``space`` (a config name or a FileSpace) of this ``shape``."""
+        from relight.files.metadata import FileSpace
+
+        shape = tuple(shape)
+        for key in ((space, shape), (space, None)):
+            if key in self.recipes:
+                return self.recipes[key]
+        own = isinstance(space, FileSpace)
+        if not own and reason != "--input-space" and self.config.getColorSpace(space) is None:
+            raise UnsupportedInput(
+                f"{path}: colour space {space!r} ({reason}) is unknown to the OCIO config; pass --input-space"
+            )
+        recipe = self._plan(space, reason, shape, path)
+        key = (space, None if recipe.any_shape else shape)
+        self.recipes[key] = recipe
+        self.created.append((key, recipe))
+        return recipe
+
+    def _plan(self, space, reason, shape, path=None) -> Recipe:
+        from relight.engine import plan_relight
+        from relight.files.metadata import FileSpace
+
+        s = self.settings
+        own = space if isinstance(space, FileSpace) else None
+        try:
+            plan = plan_relight(
+                s.source,
+                s.target,
+                space=s.space,
+                method=s.method,
+                input_space=None if own else space,
+                coefficients=s.coefficients,
+                alpha=s.alpha,
+                blend=s.blend,
+                config=self.config,
+                shape=shape,
+                negative=s.negative,
+            )
+        except UsageError:
+            raise
+        except ValueError as exc:  # the engine's: an unknown light or method, a light map it cannot read
+            raise UsageError(safe_text(exc)) from None
+        if own is not None:
+            plan = _through_file_space(plan, own, path)
+            interop = None  # the file keeps its own chromaticities: the pixels are still in them
+        else:
+            cs = self.config.getColorSpace(space)
+            interop = cs.getInteropID() if cs is not None and hasattr(cs, "getInteropID") else None
+        attributes = {
+            "relight:method": plan.method,
+            "relight:from": f"{plan.source.name} {list(map(float, plan.source.rgb))}",
+            "relight:to": f"{plan.target.name} {list(map(float, plan.target.rgb))}",
+            "relight:space": plan.space.name,
+        }
+        return Recipe(
+            matrix=plan.matrix,
+            interop=interop or None,
+            attributes=attributes,
+            warnings=tuple(plan.plan.warnings),
+            description=f"input space: {space} ({reason})\n{plan.describe()}",
+            plan=plan,
+            any_shape=plan.source.map is None and plan.target.map is None,
+        )
+
+
+def _through_file_space(plan, own, path):
+    """``plan`` (for pixels in the working space) for pixels in a file's own RGB: its matrix to the
+    working space and back folded around the relight, as for any linear input space."""
+    import numpy as np
+
+    try:
+        to_xyz = own.rgb_to_xyz()
+    except ValueError as exc:
+        raise UnsupportedInput(f"{path}: {own} define no colour space ({exc}); pass --input-space") from None
+    to_working = plan.space.xyz_to_rgb @ to_xyz
+    return dataclasses.replace(
+        plan, to_working=to_working, from_working=np.linalg.inv(to_working), input_space=str(own)
+    )
+
+
+def layers_of(spec, settings) -> list:
+    """The layer policy's decisions (:func:`relight.files.layers.decide`) for a part, under the request's flags."""
+    from relight.files.layers import decide
+
+    return decide(spec, only=getattr(settings, "layers", None), skip=getattr(settings, "skip_layers", ()))
+
+
+def _relit_layers(specs, settings, path) -> list[list]:
+    """Each part's layers; an :class:`UnsupportedInput` naming why when no part has one to relight."""
+    from relight.files.layers import BASE_LAYER
+
+    decided = [layers_of(spec, settings) for spec in specs]
+    if any(layer.relit for layers in decided for layer in layers):
+        return decided
+    found = {layer.name: layer.reason for layers in decided for layer in layers}
+    if getattr(settings, "layers", None) is not None:
+        patterns = ",".join(settings.layers)
+        names = ", ".join(found) or "none"
+        raise UnsupportedInput(f"{path}: --layers {patterns} matches no R, G, B layer (its layers: {names})")
+    if found:
+        why = "; ".join(f"{name}: {reason.removeprefix('data: ')}" for name, reason in found.items())
+        raise UnsupportedInput(f"{path}: nothing to relight, every R, G, B layer is data ({why}); --layers overrides")
+    names = ", ".join(safe_text(n) for n in specs[0].channelnames)
+    raise UnsupportedInput(
+        f"{path}: no colour channels ({BASE_LAYER}: R, G, B, or layer.R/G/B) to work on; channels: {names}"
+    )
+
+
+def _checked_output(task: Task, overwrite: bool) -> Path:
+    """The file to write (a symbolic link's target when overwriting), or the one-line error that the output
+    is the input."""
+    from relight.files.commit import check_not_the_input, through_links
+
+    output = Path(task.output)
+    check_not_the_input(task.source, output, overwrite)
+    return through_links(output) if overwrite else output
+
+
+def probe(path: str, planner: Planner) -> None:
+    """Plan for ``path`` from its header alone (no pixels read), so that workers get the plan ready."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        oiio.geterror()
+        return
+    try:
+        subimage = 0
+        while inp.seek_subimage(subimage, 0):
+            part = oiio.ImageSpec(inp.spec())
+            if any(layer.relit for layer in layers_of(part, planner.settings)):
+                space, reason = planner.space_of(part, inp.format_name(), path)
+                planner.recipe(space, reason, (part.height, part.width), path)
+            subimage += 1
+    finally:
+        inp.close()
+
+
+def relight_file(
+    task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False, on_written=None
+) -> Recipe:
+    """Read ``task.source``, relight the colour layers of every part, write ``task.output`` atomically.
+
+    Returns the recipe of the first relit part (what the manifest's parameter digest is made from), with
+    ``notes`` saying what the output lost when ``--allow-loss`` let it.
+
+    A single-part scanline EXR relit by one matrix into an EXR is streamed band by band
+    (:func:`relight.files.stream.stream_image`); anything else is read whole, relit part by part, converted for the
+    output's format (:func:`relight.files.outputs.convert`: refused when it would lose data unless allowed) and
+    written back. Each part is relit in its own colour space. ``on_written(tmp)`` is called with the
+    finished file while it is synced (:func:`relight.files.commit.commit`; the manifest's output checksum).
+    """
+    from relight.files import exr
+    from relight.files.io import output_format, read_header, read_image, write_image
+    from relight.files.metadata import channel_formats
+    from relight.files.outputs import Overflow, convert, verdict
+    from relight.files.stream import stream_image, streamable
+
+    allow = getattr(planner.settings, "allow_loss", ())
+    output = _checked_output(task, overwrite)
+    format_name, specs = read_header(task.source)
+    out_format = output_format(task.output)  # a WriteError naming the extension, once the input is readable
+    decided = _relit_layers(specs, planner.settings, task.source)
+    if make_folders:
+        Path(task.output).parent.mkdir(parents=True, exist_ok=True)
+    elif not output.parent.is_dir():
+        raise WriteError(f"{task.output}: cannot write: no such folder {output.parent}")
+    if exr.handles(format_name, specs) and out_format == format_name:  # deep, or exact 32-bit integers
+        work = []  # per part: (recipe, the channel triples it relights), or None for a part copied as it is
+        for spec, layers in zip(specs, decided, strict=True):
+            groups = [layer.channels for layer in layers if layer.relit]
+            if groups:
+                space, reason = planner.space_of(spec, format_name, task.source)
+                groups = (planner.recipe(space, reason, (spec.height, spec.width), task.source), groups)
+            work.append(groups or None)
+        first = next(job[0] for job in work if job)
+        tags = [job[0].interop if job else None for job in work]
+        note = exr.relight_file(
+            task.source,
+            output,
+            specs,
+            work,
+            overwrite=overwrite,
+            tags=tags,
+            attributes=first.attributes,
+            allow=allow,
+            on_written=on_written,
+        )
+        return dataclasses.replace(first, notes=(note,)) if note else first
+    if streamable(format_name, specs) and out_format == format_name:
+        space, reason = planner.space_of(specs[0], format_name, task.source)
+        recipe = planner.recipe(space, reason, (specs[0].height, specs[0].width), task.source)
+        if recipe.matrix is not None:
+            groups = [layer.channels for layer in decided[0] if layer.relit]
+            formats = channel_formats(specs[0])
+            watch = Overflow() if any(formats[i] == "half" for idx in groups for i in idx) else None
+            notes = []
+
+            def relight_band(band):
+                for idx in groups:
+                    recipe.apply(band, idx, watch)
+
+            def before_commit():  # the whole file is counted: refused now, nothing is left behind
+                notes.append(verdict(watch.losses() if watch else [], allow, task.output))
+
+            stream_image(  # the link's target: stream_image writes to the path it is given
+                task.source,
+                output,
+                relight_band,
+                overwrite=overwrite,
+                color_interop_id=recipe.interop,
+                attributes=recipe.attributes,
+                finish=before_commit,
+                on_written=on_written,
+            )
+            return dataclasses.replace(recipe, notes=tuple(notes)) if notes[0] else recipe
+    image = read_image(task.source, require_colour=False)
+    first, tags, spaces = None, [], []
+    for part in image.parts:
+        groups = [layer.channels for layer in layers_of(part.spec, planner.settings) if layer.relit]
+        if not groups:  # data only: copied as it is, its colour metadata (colorInteropID "data") kept
+            tags.append(None)
+            spaces.append(None)
+            continue
+        space, reason = planner.space_of(part.spec, image.format_name, task.source)
+        recipe = planner.recipe(space, reason, part.pixels.shape[:2], task.source)
+        first = first or recipe
+        for idx in groups:
+            recipe.apply(part.pixels, idx)
+        tags.append(recipe.interop)
+        spaces.append(space)
+    done = convert(image, out_format, tags=tags, spaces=spaces, path=task.output, allow=allow, config=planner.config)
+    # write_image writes through a link itself, with the writer the link's own name asks for
+    write_image(
+        task.output,
+        done.image,
+        overwrite=overwrite,
+        color_interop_id=done.tags,
+        attributes=first.attributes,
+        on_written=on_written,
+    )
+    return dataclasses.replace(first, notes=(done.note,)) if done.note else first
+
+
+def recipe_for(path, planner: Planner) -> Recipe | None:
+    """The recipe :func:`relight_file` would use for ``path``'s first relit part, from its header."""
+    from relight.files.io import read_header
+
+    format_name, specs = read_header(path)
+    for spec in specs:
+        if any(layer.relit for layer in layers_of(spec, planner.settings)):
+            space, reason = planner.space_of(spec, format_name, path)
+            return planner.recipe(space, reason, (spec.height, spec.width), path)
+    return None
