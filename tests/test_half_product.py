@@ -81,8 +81,8 @@ def test_rounding_at_the_edges():
 
     rng = np.random.default_rng(3)
     tiny, step = 2.0**-24, 2.0**-10
-    edges = [0.0, -0.0, tiny / 2, tiny * 0.75, tiny * 1.5, tiny * 2.5, 2.0**-14 - tiny / 2, 2.0**-14,
-             1 + step / 2, 1 + 3 * step / 2, 2 - step / 4, 65504.0, 65519.99, 65520.0, -65520.0, 1e6, 1e-30]  # fmt: skip
+    edges = [0.0, -0.0, tiny / 2, tiny * 0.75, tiny * 1.5, tiny * 2.5, 2.0**-14 - tiny / 2, 2.0**-14]
+    edges += [1 + step / 2, 1 + 3 * step / 2, 2 - step / 4, 65504.0, 65519.99, 65520.0, -65520.0, 1e6, 1e-30]
     values = np.concatenate([edges, rng.standard_normal(100_000) * 10.0 ** rng.integers(-9, 6, 100_000)])
     with np.errstate(over="ignore"):
         expected = values.astype(np.float16).view(np.uint16)  # numpy: the nearest half, ties to even

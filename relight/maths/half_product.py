@@ -7,13 +7,13 @@ half in one pass, with no float32 copy of the frame. Two forms compute the same 
 it on (a batch's workers and a batch run in process, which pay numba's start once for many frames), and
 numpy here otherwise (a one-file ``relight apply`` never imports numba).
 
-**Rounding policy.** Each half input is exact in float64; the product is summed in float64, in the order
-``(m0 r + m1 g) + m2 b`` (a diagonal matrix: ``m0 r`` alone); the sum is rounded once to the nearest half, ties to even (subnormal halves
-included; a magnitude of 65520 or more is Inf, as IEEE 754 rounds it). For half inputs the float64 sum is
-within 2**-50 of the exact one relative to its largest term, so the result is within half a half ulp
-of the float64 reference, plus that, and within one half ulp everywhere.
-``tests/test_half_product.py`` checks it against float64, and the two forms against each other, bit for
-bit.
+**Rounding policy.** Each half input is exact in float64; the product is summed in float64, in the
+order ``(m0 r + m1 g) + m2 b`` (a diagonal matrix: ``m0 r`` alone); the sum is rounded once to the nearest
+half, ties to even (subnormal halves included; a magnitude of 65520 or more is Inf, as IEEE 754 rounds
+it). For half inputs the float64 sum is within 2**-50 of the exact one relative to its largest term, so
+the result is within half a half ulp of the float64 reference (plus that) and within one half ulp
+everywhere. ``tests/test_half_product.py`` checks it against float64, and the two forms against each
+other, bit for bit.
 
 **Non-finite values**, as :mod:`relight.pipeline` says: with a diagonal matrix a NaN or Inf channel stays
 as it was, bit for bit; with a full one a pixel with a non-finite colour channel keeps its whole colour. A
