@@ -289,7 +289,7 @@ def _execute(todo, planner, jobs, scheduler, overwrite, make_folders, fail_fast,
     if jobs > 1 or scheduler is not None:
         _plan_ahead(todo, planner, planned_here)
     recipes = {key: r.portable() for key, r in planner.recipes.items() if r.portable() is not None}
-    executor = open_executor(jobs, scheduler, max(1, cores() // jobs), planner)
+    executor = open_executor(jobs, scheduler, max(1, cores() // jobs), planner, frames=len(todo))
     queue = deque(todo)
     running: dict = {}
     stopped = False

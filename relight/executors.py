@@ -126,6 +126,29 @@ def set_threads(threads: int) -> None:
     _WORKER["threads"] = threads
 
 
+def compile_kernels() -> bool:
+    """Relight half frames with the compiled kernel from now on (:func:`relight.maths.half_product.use_compiled`):
+    for a process that relights many frames, which pays numba's start (0.2 s, and a compile into the user
+    cache the first time) once. False, and numpy's form kept, where numba cannot load."""
+    from relight.maths import half_product
+
+    if not half_product.compiled():
+        try:
+            half_product.use_compiled(True)
+        except Exception:  # numba missing or broken here: the numpy form computes the same bits
+            return False
+    return True
+
+
+def prepare_worker() -> None:
+    """A pool worker's start, before its first frame: what every frame imports, and the compiled kernel."""
+    import OpenEXR  # noqa: F401  (imported once, here, rather than in the first frame)
+
+    from . import exr, io, stream  # noqa: F401
+
+    compile_kernels()
+
+
 def process_frame(job: Job, planner: Planner | None = None) -> Result:
     """Relight one frame; the one function every executor runs (in process, in a pool's worker, on Dask).
 
@@ -218,7 +241,7 @@ class LocalPool:
     job_threads = None  # the pool sets its workers' threads
 
     def __init__(self, jobs: int, threads: int):
-        self.pool = WorkerPool(jobs, threads=threads)
+        self.pool = WorkerPool(jobs, threads=threads, initializer=prepare_worker)  # imports once, then frames
         self.window = 2 * jobs
 
     def submit(self, job: Job) -> Future:
@@ -294,11 +317,18 @@ class DaskCluster:
             pass
 
 
-def open_executor(jobs: int, scheduler: str | None, threads: int, planner: Planner):
+#: Frames from which a batch run in process loads the compiled kernel: numba's start (0.2 s with its cache)
+#: against the numpy form's extra 0.1 s of CPU per 4K half frame (docs/benchmarks.md).
+COMPILE_FROM_FRAMES = 4
+
+
+def open_executor(jobs: int, scheduler: str | None, threads: int, planner: Planner, frames: int = 1):
     """The executor for ``--jobs`` and ``--scheduler``: in process for one job and no scheduler, else the local
-    pool, else Dask."""
+    pool, else Dask. ``frames``: how many the batch has (a one-file relight never loads numba)."""
     if scheduler is not None:
         return DaskCluster(scheduler, jobs, threads)
     if jobs == 1:
+        if frames >= COMPILE_FROM_FRAMES:
+            compile_kernels()  # numba's start is paid once for the batch's frames
         return InProcess(planner)
     return LocalPool(jobs, threads)

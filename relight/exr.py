@@ -121,6 +121,8 @@ def _relight_flat(channels: dict, names: list[str], recipe, where: str, watch=No
     arrays = [channels[n].pixels for n in names]
     if len({a.shape for a in arrays}) != 1:
         raise UnsupportedInput(f"{where}: colour channels {', '.join(names)} are sampled differently")
+    if _relight_half(arrays, recipe, watch):
+        return
     height = arrays[0].shape[0]
     step = ROWS if recipe.any_shape else height  # a light map is an image of the part's size
     with np.errstate(over="ignore", invalid="ignore"):  # float -> half overflows to Inf, as OpenImageIO's
@@ -129,6 +131,20 @@ def _relight_flat(channels: dict, names: list[str], recipe, where: str, watch=No
             recipe.apply(band, [0, 1, 2], watch)
             for k, a in enumerate(arrays):
                 a[y : y + step] = band[..., k]
+
+
+def _relight_half(arrays: list, recipe, watch=None) -> bool:
+    """Half colour planes relit by one matrix in their own type, in place, in one pass
+    (:mod:`relight.maths.half_product`: no float32 copy, one rounding); False for anything else."""
+    if recipe.matrix is None or not recipe.any_shape or any(a.dtype != np.float16 for a in arrays):
+        return False
+    from relight.maths.half_product import relight_half_channels
+
+    over = relight_half_channels(*arrays, recipe.matrix)
+    if watch is not None:
+        watch.pixels += over
+        watch.total += arrays[0].size
+    return True
 
 
 def _sample_counts(objs: np.ndarray) -> np.ndarray:

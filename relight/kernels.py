@@ -12,8 +12,12 @@ their pixels.
 
 from __future__ import annotations
 
-import numba
-import numpy as np
+from relight.maths.numba_cache import configure
+
+configure()  # numba caches in a user folder, never in the package (relight.maths.numba_cache)
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
 
 FAST = {"contract", "arcp", "afn", "reassoc", "nsz"}
 

@@ -26,7 +26,17 @@ from .errors import OutputExists, UnsupportedInput, UsageError, WriteError, safe
 from .frames import Task
 from .request import RelightRequest
 
-__all__ = ["Planner", "Recipe", "apply_to_channels", "input_space", "layers_of", "probe", "recipe_for", "relight_file"]
+__all__ = [
+    "Planner",
+    "Recipe",
+    "apply_to_channels",
+    "input_space",
+    "layers_of",
+    "probe",
+    "recipe_for",
+    "relight_file",
+    "whole_half_frame",
+]
 
 
 DEFAULT_FILE_SPACES = {"png": "srgb_tx", "jpeg": "srgb_tx", "bmp": "srgb_tx", "targa": "srgb_tx"}
@@ -364,13 +374,22 @@ def relight_file(
         recipe = planner.recipe(space, reason, (specs[0].height, specs[0].width), task.source)
         if recipe.matrix is not None:
             groups = [layer.channels for layer in decided[0] if layer.relit]
+            if whole_half_frame(specs[0], groups, recipe):  # the OpenEXR bindings, in half: less CPU
+                note = exr.relight_file(task.source, output, specs, [(recipe, groups)], overwrite=overwrite,
+                                        tags=[recipe.interop], attributes=recipe.attributes, allow=allow,
+                                        on_written=on_written)  # fmt: skip
+                return dataclasses.replace(recipe, notes=(note,)) if note else recipe
             formats = channel_formats(specs[0])
             watch = Overflow() if any(formats[i] == "half" for idx in groups for i in idx) else None
             notes = []
+            in_half = set(formats) == {"half"}  # bands read as half, relit in half (one rounding, as above)
 
             def relight_band(band):
                 for idx in groups:
-                    recipe.apply(band, idx, watch)
+                    if in_half:
+                        _relight_half_band(band, idx, recipe, watch)
+                    else:
+                        recipe.apply(band, idx, watch)
 
             def before_commit():  # the whole file is counted: refused now, nothing is left behind
                 notes.append(verdict(watch.losses() if watch else [], allow, task.output))
@@ -380,6 +399,7 @@ def relight_file(
                 output,
                 relight_band,
                 overwrite=overwrite,
+                pixel_type="half" if in_half else "float",
                 color_interop_id=recipe.interop,
                 attributes=recipe.attributes,
                 finish=before_commit,
@@ -412,6 +432,36 @@ def relight_file(
         on_written=on_written,
     )
     return dataclasses.replace(first, notes=(done.note,)) if done.note else first
+
+
+def whole_half_frame(spec, groups, recipe) -> bool:
+    """Whether a streamable EXR part goes whole through the OpenEXR bindings (:func:`relight.exr.relight_file`)
+    rather than band by band through OpenImageIO: its relit channels are half and one matrix relights them,
+    and either it is uncompressed or this process gives a frame one thread.
+
+    Measured (docs/benchmarks.md, "Where a frame's CPU goes"): the bindings read and write a 4K half frame
+    with a third to a half of OpenImageIO's CPU time, uncompressed 3 to 5x faster, but their ZIP and PIZ
+    codecs run on one thread, where OpenImageIO's use every thread it has; so with threads to spare a
+    compressed frame streams. The bindings hold the frame whole, in half: half a float32 frame."""
+    import OpenImageIO as oiio
+
+    from .metadata import channel_formats
+
+    formats = channel_formats(spec)
+    if recipe.matrix is None or not recipe.any_shape or any(formats[i] != "half" for idx in groups for i in idx):
+        return False
+    one_thread = oiio.get_int_attribute("exr_threads") == 1
+    return one_thread or str(spec.getattribute("compression") or "none") == "none"
+
+
+def _relight_half_band(band, idx, recipe, watch) -> None:
+    """One streamed band's colour channels, read as half, relit in half (:mod:`relight.maths.half_product`)."""
+    from relight.maths.half_product import relight_half_channels
+
+    over = relight_half_channels(*(band[..., i] for i in idx), recipe.matrix)
+    if watch is not None:
+        watch.pixels += over
+        watch.total += band.shape[0] * band.shape[1]
 
 
 def recipe_for(path, planner: Planner) -> Recipe | None:

@@ -50,11 +50,13 @@ def stream_image(
     attributes: dict | None = None,
     rows: int | None = None,
     finish=None,
+    pixel_type: str = "float",
     on_written=None,
 ) -> None:
     """Read ``src`` a band of scanlines at a time, call ``band_fn(pixels)`` on each (rows, W, C) float32
-    band to change it in place, and write it to ``dst`` with :func:`write_image`'s metadata rules and
-    atomic commit. Only for :func:`streamable` files.
+    band (``pixel_type="half"``: float16, for a file of half channels only) to change it in place, and
+    write it to ``dst`` with :func:`write_image`'s metadata rules and atomic commit. Only for
+    :func:`streamable` files.
 
     Half and float survive float32 exactly, so untouched channels are copied bit for bit. One band is
     decoded and relit while the one before is encoded and written (OpenImageIO lets go of the GIL), and
@@ -79,7 +81,7 @@ def stream_image(
             try:
                 if not out.open(str(tmp), out_spec, "Create"):
                     raise WriteError(f"{path}: cannot create: {_oiio_error(out)}")
-                _stream_bands(inp, out, spec, step, band_fn, src, path)
+                _stream_bands(inp, out, spec, step, band_fn, src, path, pixel_type)
                 if not out.close():
                     raise WriteError(f"{path}: cannot finish the file: {_oiio_error(out)}")
                 if finish is not None:
@@ -98,7 +100,7 @@ def stream_image(
             inp.close()
 
 
-def _stream_bands(inp, out, spec, rows: int, band_fn, src: Path, path: Path) -> None:
+def _stream_bands(inp, out, spec, rows: int, band_fn, src: Path, path: Path, pixel_type: str = "float") -> None:
     """Decode and relight band k + 1 here while a thread of its own encodes and writes band k."""
     from concurrent.futures import ThreadPoolExecutor
 
@@ -110,7 +112,7 @@ def _stream_bands(inp, out, spec, rows: int, band_fn, src: Path, path: Path) -> 
         pending = None
         for y in range(spec.y, spec.y + spec.height, rows):
             end = min(y + rows, spec.y + spec.height)
-            band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, "float")
+            band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, pixel_type)
             if band is None:
                 raise ImageError(f"{src}: cannot read scanlines {y}-{end}: {_oiio_error(inp)}")
             band = band.reshape(end - y, spec.width, spec.nchannels)

@@ -11,7 +11,7 @@ which is also what makes the result the same, bit for bit, as the numpy form's. 
 
 from __future__ import annotations
 
-from .numba_cache import configure
+from relight.maths.numba_cache import configure
 
 configure()
 

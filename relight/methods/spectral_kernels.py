@@ -10,10 +10,14 @@ without the (N, 7) weights in memory. ``fastmath`` keeps IEEE NaN/Inf (as :mod:`
 
 from __future__ import annotations
 
-import numba
-import numpy as np
+from relight.maths.numba_cache import configure
 
-from ..kernels import FAST
+configure()  # numba caches in a user folder, never in the package (relight.maths.numba_cache)
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..kernels import FAST  # noqa: E402
 
 
 @numba.njit(parallel=True, fastmath=FAST, cache=True)
