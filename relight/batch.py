@@ -110,6 +110,7 @@ class Summary:
     interrupted: bool = False
     seconds: float = 0.0
     results: list = field(default_factory=list)
+    found: str | None = None  # what the frame patterns found on disk (relight.frames.Expansion.found_text)
 
     def line(self) -> str:
         rate = self.done / self.seconds if self.seconds > 0 else 0.0
@@ -123,7 +124,8 @@ class Summary:
             text += f", {self.not_run} not run ({'interrupted' if self.interrupted else '--fail-fast'})"
         elif self.interrupted:
             text += " (interrupted)"
-        return f"{text} in {self.seconds:.2f} s ({rate:.2f} frames/s)"
+        text = f"{text} in {self.seconds:.2f} s ({rate:.2f} frames/s)"
+        return f"{text}; {self.found}" if self.found else text
 
 
 class BatchProgress(Progress):

@@ -1,13 +1,23 @@
-"""Frame numbers and file patterns for batches: ``1001-1100x2``, ``shot.####.exr``, ``shot.%04d.exr``.
+"""Frame numbers and file patterns for batches, through fileseq: ``1001-1100x2``, ``-2-9``, ``shot.####.exr``.
 
-:func:`tasks` turns the command line's inputs, ``--frames`` and ``-o`` into (input, output) pairs.
+Patterns are fileseq's, with the studio reading of ``#`` (one digit each, as Nuke and Houdini write them):
+``shot.####.exr``, ``shot.@@@@.exr``, ``shot.%04d.exr``, ``shot.$F4.exr`` and ``tex.<UDIM>.exr`` all name
+frames padded to 4 digits; negative frames are written ``shot.-002.exr`` (the sign counts in the width,
+as ``%04d`` writes it). A pattern may carry its own frames (``shot.1001-1010#.exr``). ``--frames`` takes
+fileseq's frame ranges: ``1001-1100``, ``1001-1100x2`` (every second frame), ``1,5,7-9``, ``-2-9``.
+
+:func:`expand` turns the command line's inputs, ``--frames`` and ``-o`` into (input, output) pairs and
+counts what the patterns found on disk: a file that the pattern names but that is not relit (another
+padding, not in ``--frames``) is said, never dropped in silence.
 """
 
 from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import fileseq
 
 from .errors import UsageError
 
@@ -15,74 +25,88 @@ from .errors import UsageError
 #: space): the batch stops before it starts (exit code 2). The old name of :class:`relight.errors.UsageError`.
 SettingsError = UsageError
 
-
-_RANGE = re.compile(r"(\d+)(?:-(\d+)(?:x(\d+))?)?")
+_PAD_STYLE = fileseq.PAD_STYLE_HASH1  # '#' is one digit: '####' pads to 4, as studio tools write it
+_MAX_FRAMES = 10_000_000  # a range beyond this is a typing mistake, not a shot
 
 
 def parse_frames(text: str) -> list[int]:
-    """Frame numbers from ``1001-1100``, ``1001-1100x2`` (every second frame) or ``1,5,7-9``.
+    """Frame numbers from fileseq's ranges: ``1001-1100``, ``1001-1100x2``, ``1,5,7-9``, ``-2-9``.
 
     >>> parse_frames("1,5,7-9")
     [1, 5, 7, 8, 9]
     >>> parse_frames("1001-1007x3")
     [1001, 1004, 1007]
+    >>> parse_frames("-2-1")
+    [-2, -1, 0, 1]
     """
-    frames: list[int] = []
-    for item in text.replace(" ", "").split(","):
-        m = _RANGE.fullmatch(item)
-        if not m:
-            raise SettingsError(f"bad --frames {text!r}: expected e.g. 1001-1100, 1001-1100x2 or 1,5,7-9")
-        first = int(m[1])
-        last = int(m[2]) if m[2] is not None else first
-        step = int(m[3]) if m[3] is not None else 1
-        if last < first or step < 1:
-            raise SettingsError(f"bad --frames {text!r}: {item!r} is an empty range")
-        frames.extend(range(first, last + 1, step))
+    example = "expected e.g. 1001-1100, 1001-1100x2, 1,5,7-9 or -2-9"
+    if not text or not text.strip():
+        raise SettingsError(f"bad --frames {text!r}: {example}")
+    try:
+        frame_set = fileseq.FrameSet(text.replace(" ", ""))
+    except (fileseq.ParseException, ValueError) as exc:
+        why = str(exc).splitlines()[0].strip()
+        raise SettingsError(f"bad --frames {text!r}: {why}; {example}") from None
+    if len(frame_set) > _MAX_FRAMES:
+        raise SettingsError(f"bad --frames {text!r}: {len(frame_set)} frames, more than {_MAX_FRAMES}")
+    frames = [int(f) for f in frame_set]
+    if not frames:
+        raise SettingsError(f"bad --frames {text!r}: no frame in it; {example}")
     return list(dict.fromkeys(frames))  # in order, once each
-
-
-_TOKEN = re.compile(r"#+|%(0\d+)?d")
 
 
 @dataclass(frozen=True)
 class FramePattern:
-    """A file name with a frame number in it: ``shot.####.exr`` or ``shot.%04d.exr``."""
+    """A file name with a frame number in it: ``shot.####.exr``, ``shot.%04d.exr``, ``tex.<UDIM>.exr``..."""
 
     folder: str
     head: str
     tail: str
     width: int
     text: str
+    frames: str | None = None  # the frames the pattern itself names (shot.1001-1010#.exr)
 
     @classmethod
     def find(cls, path: str) -> FramePattern | None:
-        """The pattern in ``path``'s file name (the last token), or None when it has none or names a file."""
-        folder, name = os.path.split(path)
-        matches = list(_TOKEN.finditer(name))
-        if not matches or os.path.isfile(path):
+        """The pattern in ``path``'s file name, or None when it has none or names an existing file."""
+        if os.path.isfile(path):
             return None
-        m = matches[-1]
-        width = len(m[0]) if m[0].startswith("#") else int(m[1] or 1)
-        return cls(folder, name[: m.start()], name[m.end() :], width, path)
+        folder, name = os.path.split(path)
+        try:
+            seq = fileseq.FileSequence(name, pad_style=_PAD_STYLE, allow_subframes=False)
+        except (fileseq.ParseException, ValueError):
+            return None
+        token = seq.padding()
+        if not token or token not in name:  # shot.1001.exr: a frame number, not a pattern
+            return None
+        frame_set = seq.frameSet()
+        return cls(folder, seq.basename(), seq.extension(), max(seq.zfill(), 1), path,
+                   frame_set.frange if frame_set is not None else None)  # fmt: skip
 
     def path(self, frame: int) -> str:
         return os.path.join(self.folder, f"{self.head}{frame:0{self.width}d}{self.tail}")
 
-    def on_disk(self) -> list[int]:
-        """The frames whose files exist, in order."""
-        folder = self.folder or "."
-        rx = re.compile(re.escape(self.head) + r"(\d+)" + re.escape(self.tail))
+    def _matches(self) -> list[tuple[int, str]]:
+        """(frame, name) of every file in the folder whose name is the pattern with a number in it."""
+        rx = re.compile(re.escape(self.head) + r"(-?\d+)" + re.escape(self.tail))
         try:
-            names = os.listdir(folder)
+            names = os.listdir(self.folder or ".")
         except OSError:
             return []
-        frames = []
+        found = []
         for name in names:
             m = rx.fullmatch(name)
-            # the number must be written the way the pattern writes it (no other padding)
-            if m and f"{int(m[1]):0{self.width}d}" == m[1] and os.path.isfile(os.path.join(folder, name)):
-                frames.append(int(m[1]))
-        return sorted(frames)
+            if m and os.path.isfile(os.path.join(self.folder or ".", name)):
+                found.append((int(m[1]), name))
+        return sorted(found)
+
+    def on_disk(self) -> list[int]:
+        """The frames whose files exist, written as the pattern writes them, in order."""
+        return [n for n, name in self._matches() if os.path.basename(self.path(n)) == name]
+
+    def other_padding(self) -> list[str]:
+        """Files the pattern would name but for their padding (``shot.003.exr`` beside ``shot.####.exr``)."""
+        return [name for n, name in self._matches() if os.path.basename(self.path(n)) != name]
 
 
 @dataclass(frozen=True)
@@ -95,30 +119,61 @@ class Task:
     frame: int | None = None
 
 
+@dataclass
+class Expansion:
+    """What :func:`expand` made: the tasks, whether it is a batch, and what the patterns found on disk."""
+
+    tasks: list[Task]
+    batch: bool
+    found: int | None = None  # files the patterns name that exist (None: no pattern)
+    notes: list[str] = field(default_factory=list)  # files on disk the patterns name that are not relit
+
+    def found_text(self) -> str | None:
+        """``"found on disk: 10"`` (with what is left out of the relight), for the batch summary."""
+        if self.found is None:
+            return None
+        return f"found on disk: {self.found}" + (f" ({'; '.join(self.notes)})" if self.notes else "")
+
+
 def _is_folder(path: str) -> bool:
     return path.endswith(("/", os.sep)) or os.path.isdir(path)
 
 
-def tasks(inputs: list[str], output: str, frames: str | None = None) -> tuple[list[Task], bool]:
-    """Expand the inputs (files or frame patterns) and ``-o`` into tasks.
+def _listing(names: list[str], limit: int = 5) -> str:
+    more = f" and {len(names) - limit} more" if len(names) > limit else ""
+    return ", ".join(names[:limit]) + more
 
-    Returns the tasks and whether this is a batch (a pattern, or several inputs): a batch reports
-    progress and a summary, and relights the other frames when one fails.
+
+def expand(inputs: list[str], output: str, frames: str | None = None) -> Expansion:
+    """Expand the inputs (files or frame patterns) and ``-o`` into tasks, counting what is on disk.
+
+    A batch (a pattern, or several inputs) reports progress and a summary, and relights the other frames
+    when one fails.
     """
     if frames is not None:
         if len(inputs) != 1 or FramePattern.find(inputs[0]) is None:
             raise SettingsError("--frames needs exactly one input with a frame pattern, e.g. shot.####.exr")
     sources: list[tuple[str, int | None]] = []
-    patterned = False
+    patterned, found, notes = False, 0, []
     for text in inputs:
         pattern = FramePattern.find(text)
         if pattern is None:
             sources.append((text, None))
             continue
         patterned = True
-        numbers = parse_frames(frames) if frames is not None else pattern.on_disk()
+        chosen = frames if frames is not None else pattern.frames
+        on_disk = pattern.on_disk()
+        found += len(on_disk)
+        numbers = parse_frames(chosen) if chosen is not None else on_disk
         if not numbers:
             raise SettingsError(f"{text}: no files match this frame pattern (give --frames to name them)")
+        left = sorted(set(on_disk) - set(numbers))
+        if left:
+            frame_set = fileseq.FrameSet(left).frange
+            notes.append(f"{len(left)} not in --frames: {frame_set}")
+        odd = pattern.other_padding()
+        if odd:
+            notes.append(f"{len(odd)} with another padding than {text!r}, not relit: {_listing(odd)}")
         sources.extend((pattern.path(n), n) for n in numbers)
     batch = patterned or len(inputs) > 1
 
@@ -142,5 +197,11 @@ def tasks(inputs: list[str], output: str, frames: str | None = None) -> tuple[li
         if key in seen:
             raise SettingsError(f"{seen[key]} and {src} would both be written to {out}")
         seen[key] = src
-    found = [Task(i, src, out, n) for i, ((src, n), out) in enumerate(zip(sources, outputs, strict=True))]
-    return found, batch
+    todo = [Task(i, src, out, n) for i, ((src, n), out) in enumerate(zip(sources, outputs, strict=True))]
+    return Expansion(todo, batch, found if patterned else None, notes)
+
+
+def tasks(inputs: list[str], output: str, frames: str | None = None) -> tuple[list[Task], bool]:
+    """:func:`expand`'s tasks and whether this is a batch."""
+    done = expand(inputs, output, frames)
+    return done.tasks, done.batch

@@ -98,7 +98,7 @@ def test_frames_and_patterns(tmp_path):
     assert frames.parse_frames("1001-1005") == [1001, 1002, 1003, 1004, 1005]
     assert frames.parse_frames("1001-1009x4") == [1001, 1005, 1009]
     assert frames.parse_frames("1,5,7-9,5") == [1, 5, 7, 8, 9]
-    for bad in ("", "a-b", "9-1", "1-5x0", "1--5"):
+    for bad in ("", "a-b", "1-5x0", "1-5xq"):  # 9-1 and 1--5 are fileseq ranges (down, to -5)
         with pytest.raises(frames.SettingsError):
             frames.parse_frames(bad)
     for text in ("shot.####.exr", "shot.%04d.exr"):

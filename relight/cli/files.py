@@ -72,7 +72,8 @@ def cmd_apply(args) -> int:
     request = request_of(args)
     planner = batch.Planner(request)
     manifest, done, ours = None, [], set()
-    todo, is_batch = frames.tasks(args.inputs, args.output, args.frames)
+    expansion = frames.expand(args.inputs, args.output, args.frames)
+    todo, is_batch = expansion.tasks, expansion.batch
     into_folder = args.output.endswith(("/", os.sep)) or os.path.isdir(args.output)
     check_output_names(todo, args.overwrite, named=not into_folder)
     if is_batch and not args.no_manifest and any(t.frame is not None for t in todo):  # a frame sequence
@@ -125,12 +126,15 @@ def cmd_apply(args) -> int:
     except batch.Interrupted as exc:
         import signal
 
+        if exc.summary:
+            exc.summary.found = expansion.found_text()
         progress.finish(exc.summary.line() if exc.summary else None)
         print(f"relight: interrupted ({signal.Signals(exc.signum).name})", file=sys.stderr)
         return 128 + exc.signum
     except Exception:  # a usage error found by the batch, a scheduler that cannot be reached (ServiceFault)
         progress.clear()  # a progress line on the terminal; the error is one line of its own
         raise
+    summary.found = expansion.found_text()
     progress.finish(summary.line())
     return 1 if summary.failed else 0
 

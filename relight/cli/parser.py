@@ -65,8 +65,9 @@ def _apply(sub) -> None:
         "apply",
         help="relight image files from one illuminant to another",
         description="Relight one file, several files into a folder, or a frame sequence (shot.####.exr).",
-        epilog="exit status: 0 ok, 1 a file failed, 2 a usage error. Patterns: shot.####.exr or shot.%%04d.exr "
-        "(the frame number, zero-padded to the number of #); without --frames a pattern means the frames on disk.",
+        epilog="exit status: 0 ok, 1 a file failed, 2 a usage error. Patterns (fileseq): shot.####.exr, shot.@@@@.exr, "
+        "shot.%%04d.exr, shot.$F4.exr, tex.<UDIM>.exr (the frame number, zero-padded to the number of #; negative "
+        "frames as shot.-002.exr); without --frames a pattern means the frames on disk.",
     )
     p.add_argument("inputs", nargs="+", metavar="input", help="image file (EXR, HDR, TIFF, PNG, JPEG) or frame pattern")
     p.add_argument(
@@ -75,7 +76,9 @@ def _apply(sub) -> None:
         required=True,
         help="output file; with several inputs a folder (ending in /) or an output frame pattern",
     )
-    p.add_argument("--frames", help="frames of an input pattern: 1001-1100, 1001-1100x2, 1,5,7-9")
+    p.add_argument(
+        "--frames", help="frames of an input pattern (fileseq ranges): 1001-1100, 1001-1100x2, 1,5,7-9; --frames=-2-9"
+    )
     p.add_argument("--from", dest="source", required=True, help="old illuminant: r,g,b, a name, 3200K, SPD CSV, map")
     p.add_argument("--to", dest="target", required=True, help="new illuminant, same forms as --from")
     p.add_argument("--space", default="lin_rec709", help="working space (default lin_rec709)")
