@@ -14,10 +14,12 @@ import OpenImageIO as oiio
 
 __all__ = [
     "DATA_ID",
+    "DEFAULT_CHROMATICITIES",
     "INT32_TYPES",
     "FileSpace",
     "channel_formats",
     "colour_channel_groups",
+    "declares_by_name",
     "detected_space",
     "file_space",
 ]
@@ -34,6 +36,7 @@ _CHROMATICITIES = {
     "lin_rec2020": (0.708, 0.292, 0.170, 0.797, 0.131, 0.046, *_D65),
     "lin_p3d65": (0.680, 0.320, 0.265, 0.690, 0.150, 0.060, *_D65),
 }
+DEFAULT_CHROMATICITIES = _CHROMATICITIES["lin_rec709"]  # OpenEXR's, for a file that declares none
 _CHROMATICITY_TOLERANCE = 1e-3
 _XYZ_PRIMARIES = (1.0, 0.0, 0.0, 1.0, 0.0, 0.0)  # OpenEXR's chromaticities of XYZ files: R=X, G=Y, B=Z
 DATA_ID = "data"  # the Color Interop Forum's colorInteropID of non-colour data
@@ -137,6 +140,15 @@ def detected_space(spec: oiio.ImageSpec, file_format: str | None = None) -> tupl
     if file_format == "openexr":
         return "lin_rec709", "no colour metadata; OpenEXR's default chromaticities are Rec.709 primaries, D65"
     return None, "no colorInteropID, oiio:ColorSpace or chromaticities in the file"
+
+
+def declares_by_name(spec: oiio.ImageSpec) -> bool:
+    """Whether the header names its colour space (``colorInteropID`` or ``oiio:ColorSpace``) rather than
+    giving chromaticities or nothing."""
+    try:
+        return bool(spec.getattribute("colorInteropID") or spec.getattribute("oiio:ColorSpace"))
+    except UnicodeDecodeError:
+        return True
 
 
 @dataclass(frozen=True)

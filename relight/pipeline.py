@@ -53,6 +53,47 @@ def input_space(spec, format_name: str, given: str | None = None) -> tuple:
     return default, f"{reason}; default for {format_name} files"
 
 
+_MATCH_NOTE = "matched by primaries"
+
+
+def space_in_config(space, reason: str, spec, format_name: str, config, path=None) -> tuple:
+    """``space`` (what :func:`input_space` found) as the config names it: itself when the config knows it,
+    else the config's scene-linear space with the same primaries and white
+    (:func:`relight.colorimetry.matching.match_space`), or an :class:`UnsupportedInput` naming the config and
+    its nearest spaces. The file's RGB comes from its chromaticities, OpenEXR's default (Rec.709, D65) for
+    an untagged EXR, or the built-in studio config for a name (an interop ID) this config lacks."""
+    import numpy as np
+
+    from relight.colorimetry.matching import MATRIX_TOLERANCE, match_space, reference_matrix
+
+    from .metadata import DEFAULT_CHROMATICITIES, FileSpace, declares_by_name
+    from .spaces import config_name
+
+    if isinstance(space, FileSpace) or config.getColorSpace(str(space)) is not None:
+        return space, reason
+    chroma = spec.getattribute("chromaticities")
+    matrix = None
+    if not declares_by_name(spec) and chroma is not None and np.asarray(chroma).shape == (8,):
+        matrix = FileSpace(tuple(float(v) for v in chroma)).rgb_to_xyz()
+    elif not declares_by_name(spec) and format_name == "openexr":
+        matrix = FileSpace(DEFAULT_CHROMATICITIES).rgb_to_xyz()
+    else:
+        matrix = reference_matrix(str(space))
+    if matrix is None:
+        return space, reason  # nothing to match by: Planner.recipe names the space the config lacks
+    found = match_space(matrix, config)
+    if found.name is None:
+        raise UnsupportedInput(
+            f"{path}: colour space {space!r} ({reason}) is not in {config_name(config)}, and no scene-linear "
+            f"space of it has these primaries and white (RGB->XYZ within {MATRIX_TOLERANCE:g}; "
+            f"{found.nearest_text()}); pass --input-space"
+        )
+    return found.name, (
+        f"{reason}; {space!r} is not in {config_name(config)}: {_MATCH_NOTE} and white to {found.name!r} "
+        f"(RGB->XYZ within {found.distance:.2g}, tolerance {MATRIX_TOLERANCE:g})"
+    )
+
+
 @dataclass
 class Recipe:
     """A planned relight for one input space (and image size, for image-map lights), ready to apply."""
@@ -166,7 +207,10 @@ class Planner:
         return self._config
 
     def space_of(self, spec, format_name: str, path) -> tuple[str, str]:
-        return input_space(spec, format_name, self.settings.input_space)
+        space, reason = input_space(spec, format_name, self.settings.input_space)
+        if reason == "--input-space":
+            return space, reason
+        return space_in_config(space, reason, spec, format_name, self.config, path)
 
     def recipe(self, space, reason: str, shape, path=None) -> Recipe:
         """The recipe for pixels in ``space`` (a config name or a FileSpace) of this ``shape``."""
@@ -223,11 +267,12 @@ class Planner:
             "relight:to": f"{plan.target.name} {list(map(float, plan.target.rgb))}",
             "relight:space": plan.space.name,
         }
+        matched = (f"input space {space!r}: {reason.rpartition('; ')[2]}",) if _MATCH_NOTE in reason else ()
         return Recipe(
             matrix=plan.matrix,
             interop=interop or None,
             attributes=attributes,
-            warnings=tuple(plan.plan.warnings),
+            warnings=tuple(plan.plan.warnings) + matched,
             description=f"input space: {space} ({reason})\n{plan.describe()}",
             plan=plan,
             any_shape=plan.source.map is None and plan.target.map is None,

@@ -147,7 +147,7 @@ def cmd_info(args) -> int:
 
     from ..io import read_layout
     from ..layers import describe, parse_patterns
-    from ..pipeline import input_space, layers_of
+    from ..pipeline import layers_of
 
     flags = SimpleNamespace(
         layers=parse_patterns(args.layers) if args.layers is not None else None,
@@ -164,13 +164,28 @@ def cmd_info(args) -> int:
         print(f"{title}: {spec.width}x{spec.height}, {_layout(spec, sub.levels)}")
         types = sorted(set(_formats(spec)))
         print(f"  channels: {', '.join(safe_text(n) for n in spec.channelnames)} ({', '.join(types)})")
-        space, reason = input_space(spec, fmt, args.input_space)
-        print(f"  colour space: {safe_text(space)} ({safe_text(reason)})")
+        print(f"  colour space: {_space_line(spec, fmt, args)}")
         layers = layers_of(spec, flags)
         lines = describe(spec, layers) if layers else ["nothing relit: no R, G, B channels"]
         for line in lines:
             print(f"  {safe_text(line)}")
     return 0
+
+
+def _space_line(spec, fmt, args) -> str:
+    """The part's colour space and why, as the config given (or the default one) names it; a space the
+    config has no match for is said, not raised: info describes any valid header."""
+    from ..errors import RelightError
+    from ..pipeline import input_space, space_in_config
+    from ..spaces import load_config
+
+    space, reason = input_space(spec, fmt, args.input_space)
+    if reason != "--input-space":
+        try:
+            space, reason = space_in_config(space, reason, spec, fmt, load_config(args.config), args.input)
+        except RelightError as exc:
+            reason += f"; {str(exc).partition(': ')[2]}"
+    return f"{safe_text(space)} ({safe_text(reason)})"
 
 
 def _formats(spec):

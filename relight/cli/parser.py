@@ -143,6 +143,7 @@ def _info_and_listings(sub) -> None:
     )
     p.add_argument("input")
     p.add_argument("--input-space", help=argparse.SUPPRESS)
+    p.add_argument("--config", help=CONFIG_HELP + "; the file's space is looked up in it, by name or by primaries")
     _layer_options(p)
     p.set_defaults(run=cmd_info)
     sub.add_parser("methods", help="list the relight methods and what each needs").set_defaults(run=cmd_methods)
