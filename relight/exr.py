@@ -113,8 +113,19 @@ def _edit_header(header: dict, spec, color_interop_id, attributes) -> None:
         if not name.startswith("oiio:"):  # OpenImageIO's own, never in the file
             header.pop(_EXR_NAMES.get(name, name), None)
     for name, value in after.items():
+        if name == "DateTime" and not value:
+            continue  # the header policy's "no capDate": the bindings add none
+        if name == "compression":
+            value = _bindings_compression(value)
         if not name.startswith("oiio:") and (name not in before or _values_differ(before[name], value)):
             header[_EXR_NAMES.get(name, name)] = value
+
+
+def _bindings_compression(name: str):
+    """OpenImageIO's compression name (``zip``, ``dwaa:45``) as the bindings' enum."""
+    import OpenEXR
+
+    return getattr(OpenEXR, f"{name.partition(':')[0].upper()}_COMPRESSION")
 
 
 def _relight_flat(channels: dict, names: list[str], recipe, where: str, watch=None) -> None:
@@ -293,6 +304,9 @@ def relight_file(
                 raise  # the system's reason (No space left on device, ...): commit names the output
             except (RuntimeError, ValueError, TypeError) as exc:
                 raise WriteError(f"{path}: the OpenEXR library cannot write it: {safe_text(exc, limit=300)}") from None
+        from relight.files.headers import finish
+
+        finish(tmp, src)  # the preview, made from the relit pixels
 
     commit(path, overwrite, write, expected=src.stat().st_size, on_written=on_written)
     return note

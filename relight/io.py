@@ -69,8 +69,6 @@ __all__ = [
     "write_image",
 ]
 
-# Attributes that describe the colour space; stale once the colours are changed.
-_COLOUR_ATTRIBUTES = ("colorInteropID", "chromaticities", "oiio:ColorSpace")
 _EXACT_INT_LIMIT = 2**24  # largest integer a float32 round trip keeps exact
 
 ImageError = InputError  # the name relight.io has always had for an unreadable file
@@ -249,19 +247,10 @@ def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> Image
 
 
 def _output_spec(part: Part, color_interop_id: str | None, attributes: dict | None) -> oiio.ImageSpec:
-    spec = oiio.ImageSpec(part.spec)
-    if color_interop_id is not None:
-        # ASWF Color Interop recommendation for OpenEXR: the colours changed, so the old
-        # declarations are stale; colorInteropID is the one that says the new space.
-        for name in _COLOUR_ATTRIBUTES:
-            spec.erase_attribute(name)
-        spec.attribute("colorInteropID", color_interop_id)
-        # Non-EXR writers (PNG sRGB chunk, ...) read the space from here; the EXR writer
-        # writes it as colorInteropID, the same value.
-        spec.attribute("oiio:ColorSpace", color_interop_id)
-    for name, value in (attributes or {}).items():
-        spec.attribute(name, value)
-    return spec
+    # the header policy (what a relight changes in a header, and what it keeps): relight/files/headers.py
+    from relight.files.headers import output_spec
+
+    return output_spec(part.spec, color_interop_id, attributes)
 
 
 def _writer(path: Path) -> oiio.ImageOutput:
@@ -400,6 +389,10 @@ def write_image(
 
     def write(tmp: Path) -> None:
         _write_file(tmp, path, image, specs)
+        if kind == "openexr":
+            from relight.files.headers import finish
+
+            finish(tmp, image.path)  # the input's header where OpenImageIO's writer changed it; the preview
 
     commit(through_links(path), overwrite, write, expected=expected, on_written=on_written)
 

@@ -14,7 +14,9 @@ What a conversion (or a relit integer file) cannot keep is a *loss*, of one of :
 ``alpha`` (dropped), ``channels`` (other channels dropped), ``clip`` (values outside what the type
 holds: HDR values above 1 in an integer file, negatives, NaN), ``overflow`` (finite values beyond half's
 largest, 65504, which a half channel stores as Inf; values that were Inf or NaN already are no loss),
-``quantise`` (more precision than the type holds). A loss is refused (:class:`relight.errors.LossRefused`,
+``quantise`` (more precision than the type holds), ``compression`` (a lossy EXR compression named by
+``--compression``: B44, B44A, DWAA, DWAB, PXR24 of float channels; :mod:`relight.files.headers`).
+A loss is refused (:class:`relight.errors.LossRefused`,
 before anything is committed) unless ``allow_loss`` names its kind, and is then reported on one line with
 the share of pixels it touched.
 Files relit without :func:`convert` (streamed band by band, or through :mod:`relight.exr`) count their
@@ -32,7 +34,7 @@ from .errors import LossRefused, UsageError
 
 __all__ = ["ENCODED_SPACE", "LOSS_KINDS", "Conversion", "Overflow", "convert", "parse_allow_loss", "verdict"]
 
-LOSS_KINDS = ("alpha", "channels", "clip", "overflow", "quantise")
+LOSS_KINDS = ("alpha", "channels", "clip", "compression", "overflow", "quantise")
 HALF_INF = 65520.0  # the smallest float32 a half rounds to Inf (half's largest finite value is 65504)
 ENCODED_SPACE = "srgb_tx"  # the studio config's sRGB - Texture: the sRGB curve over Rec.709 primaries
 _LOSSLESS = ("openexr", "tiff")
@@ -160,7 +162,8 @@ def verdict(losses, allow, path) -> str | None:
     text = "; ".join(what for _, what in losses)
     missing = [k for k in LOSS_KINDS if k in {kind for kind, _ in losses} and k not in allow]
     if missing:
-        other = "" if missing == ["overflow"] else ", or write EXR"  # EXR's half is the input's own type
+        # EXR's half is the input's own type; a lossy compression is --compression's own choice
+        other = "" if set(missing) <= {"overflow", "compression"} else ", or write EXR"
         raise LossRefused(
             f"{path}: the output would lose data: {text}; pass --allow-loss {','.join(missing)} to accept it{other}"
         )

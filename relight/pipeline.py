@@ -356,6 +356,37 @@ def probe(path: str, planner: Planner) -> None:
 def relight_file(
     task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False, on_written=None
 ) -> Recipe:
+    """Read ``task.source``, relight it, write ``task.output`` (:func:`_relight_file`), with the output's
+    compression chosen by the header policy (:mod:`relight.files.headers`): ``--compression``, else the
+    input's, a lossy input compression replaced by a lossless one (said in the recipe's notes), a lossy
+    ``--compression`` counted as a ``compression`` loss."""
+    from relight.files.headers import check_compression, compression_choice, compression_losses
+
+    from .io import output_format, read_header
+    from .outputs import verdict
+
+    requested = check_compression(getattr(planner.settings, "compression", None))
+    out_format = output_format(task.output)
+    if requested and out_format != "openexr":
+        raise UsageError(f"{task.output}: --compression names an EXR compression; this output is {out_format}")
+    notes = []
+    if out_format == "openexr":
+        _, specs = read_header(task.source)
+        loss = verdict(compression_losses(specs, requested, out_format), getattr(planner.settings, "allow_loss", ()),
+                       task.output)  # fmt: skip
+        notes += [loss] if loss else []
+        notes += [f"{task.output}: {n}" for n in dict.fromkeys(compression_choice(s, requested)[1] for s in specs) if n]
+    extra = {"compression": requested} if requested else {}
+    recipe = _relight_file(task, planner, overwrite=overwrite, make_folders=make_folders, on_written=on_written,
+                           extra=extra)  # fmt: skip
+    if notes:
+        recipe = dataclasses.replace(recipe, notes=(*recipe.notes, *notes))
+    return recipe
+
+
+def _relight_file(
+    task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False, on_written=None, extra=None
+) -> Recipe:
     """Read ``task.source``, relight the colour layers of every part, write ``task.output`` atomically.
 
     Returns the recipe of the first relit part (what the manifest's parameter digest is made from), with
@@ -399,7 +430,7 @@ def relight_file(
             work,
             overwrite=overwrite,
             tags=tags,
-            attributes=first.attributes,
+            attributes={**first.attributes, **(extra or {})},
             allow=allow,
             on_written=on_written,
         )
@@ -426,7 +457,7 @@ def relight_file(
                 relight_band,
                 overwrite=overwrite,
                 color_interop_id=recipe.interop,
-                attributes=recipe.attributes,
+                attributes={**recipe.attributes, **(extra or {})},
                 finish=before_commit,
                 on_written=on_written,
             )
@@ -453,7 +484,7 @@ def relight_file(
         done.image,
         overwrite=overwrite,
         color_interop_id=done.tags,
-        attributes=first.attributes,
+        attributes={**first.attributes, **(extra or {})},
         on_written=on_written,
     )
     return dataclasses.replace(first, notes=(done.note,)) if done.note else first

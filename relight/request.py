@@ -57,6 +57,7 @@ class RelightRequest:
     skip_layers: tuple[str, ...] = ()
     allow_loss: tuple[str, ...] = ()
     negative: str = "keep"
+    compression: str | None = None  # an EXR output's compression (--compression; relight.files.headers)
 
     def checked(self, *, files: bool = True) -> RelightRequest:
         """This request with its method's canonical name, or a :class:`UsageError` naming the bad field.

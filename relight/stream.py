@@ -82,10 +82,14 @@ def stream_image(
                 _stream_bands(inp, out, spec, step, band_fn, src, path)
                 if not out.close():
                     raise WriteError(f"{path}: cannot finish the file: {_oiio_error(out)}")
-                if finish is not None:
-                    finish()
             finally:
                 out.close()
+                del out  # OpenImageIO's EXR writer finishes the file when it is destroyed
+            from relight.files.headers import finish as keep_header
+
+            keep_header(tmp, src)  # the input's header where OpenImageIO's writer changed it; the preview
+            if finish is not None:
+                finish()
 
         with _decoding(src):
             commit(path, overwrite, write, expected=src.stat().st_size, on_written=on_written)

@@ -249,16 +249,13 @@ def test_exr_layouts_and_compressions(tmp_path, rng, tiled, fmt, compression):
     write_with_oiio(src, [(spec, rng.uniform(0, 4, (40, 48, 5)).astype(np.float32))])
     rio.write_image(dst, rio.read_image(src))
     (sa,), (sb,) = specs(src), specs(dst)
-    assert sb.getattribute("compression") == sa.getattribute("compression")
+    # a lossy input compression is written lossless (zip: relight/files/headers.py), the decoded values exact
+    lossless = "zip" if compression.startswith("dwa") else sa.getattribute("compression")
+    assert sb.getattribute("compression") == lossless
     assert (sb.tile_width, sb.tile_height, sb.format) == (sa.tile_width, sa.tile_height, sa.format)
     (a,), (b,) = native_channels(src), native_channels(dst)
-    # DWA only compresses R, G, B (and Y) lossily; other channels stay lossless even there.
-    assert same_bits(a["A"], b["A"]) and same_bits(a["Z"], b["Z"])
-    for c in "RGB":
-        if compression.startswith("dwa"):  # lossy: re-encoding decoded data is close, not equal
-            np.testing.assert_allclose(b[c].astype(np.float32), a[c].astype(np.float32), rtol=0.02, atol=0.02)
-        else:
-            assert same_bits(a[c], b[c])
+    for c in "RGBAZ":
+        assert same_bits(a[c], b[c])
 
 
 def test_mip_levels_are_kept(tmp_path, rng):
@@ -690,7 +687,8 @@ def test_stream_equals_read_relight_write(tmp_path):
     np.testing.assert_array_equal(streamed.pixels, whole.pixels)
     assert streamed.formats == whole.formats == ("half",) * 4 + ("float",)
     assert (streamed.spec.x, streamed.spec.y) == (3, -5)
-    assert streamed.spec.getattribute("chromaticities") is None
+    # Rec.709 chromaticities describe lin_rec709_scene: kept beside it (relight/files/headers.py)
+    assert streamed.spec.getattribute("chromaticities") == whole.spec.getattribute("chromaticities") is not None
     assert streamed.spec.getattribute("colorInteropID") == "lin_rec709_scene"
     assert streamed.spec.getattribute("compression") == "zip"
 

@@ -27,7 +27,14 @@ def request_of(args):
         skip_layers=args.skip_layers or (),
         allow_loss=args.allow_loss or (),
         negative=args.negative,
+        compression=_compression(args),
     ).checked()
+
+
+def _compression(args):
+    from ..files.headers import check_compression
+
+    return check_compression(getattr(args, "compression", None))
 
 
 def check_output_names(todo, overwrite: bool, named: bool) -> None:

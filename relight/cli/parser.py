@@ -98,9 +98,17 @@ def _apply(sub) -> None:
         "--allow-loss",
         action="append",
         metavar="KINDS",
-        help="accept an output that loses data, and report it: alpha, channels, clip, overflow (half values "
-        "past 65504), quantise, or all (comma-separated); without it such an output (HDR into PNG/JPEG, ...) "
+        help="accept an output that loses data, and report it: alpha, channels, clip, compression (a lossy "
+        "--compression), overflow (half values past 65504), quantise, or all (comma-separated); without it "
+        "such an output (HDR into PNG/JPEG, ...) "
         "is refused",
+    )
+    p.add_argument(
+        "--compression",
+        metavar="NAME",
+        help="EXR output compression, as oiiotool's: none, rle, zips, zip, piz, pxr24, b44, b44a, dwaa[:level], "
+        "dwab[:level], htj2k (default: the input's; zip when the input's is lossy: b44, b44a, dwaa, dwab); a "
+        "lossy one needs --allow-loss compression",
     )
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--skip-existing", action="store_true", help="leave frames whose output exists (counted skipped)")

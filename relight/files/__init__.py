@@ -1,0 +1,1 @@
+"""One file: OIIO and the OpenEXR bindings, parts, layers, metadata, headers, streaming, atomic commit."""
