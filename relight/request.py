@@ -58,6 +58,7 @@ class RelightRequest:
     skip_layers: tuple[str, ...] = ()
     allow_loss: tuple[str, ...] = ()
     negative: str = "keep"
+    compression: str | None = None  # an EXR output's compression (--compression; relight.files.headers)
 
     def checked(self, *, files: bool = True) -> RelightRequest:
         """This request with its method's canonical name, or a :class:`UsageError` naming the bad field.
@@ -109,7 +110,7 @@ class RelightRequest:
 
 
 #: The losses an output may be allowed (``--allow-loss``); :mod:`relight.files.outputs` finds them.
-LOSS_KINDS = ("alpha", "channels", "clip", "overflow", "quantise")
+LOSS_KINDS = ("alpha", "channels", "clip", "compression", "overflow", "quantise")
 
 
 def parse_allow_loss(values) -> tuple[str, ...]:

@@ -27,7 +27,14 @@ def request_of(args):
         skip_layers=args.skip_layers or (),
         allow_loss=args.allow_loss or (),
         negative=args.negative,
+        compression=_compression(args),
     ).checked()
+
+
+def _compression(args):
+    from ..files.headers import check_compression
+
+    return check_compression(getattr(args, "compression", None))
 
 
 def check_output_names(todo, overwrite: bool, named: bool) -> None:
@@ -76,7 +83,8 @@ def cmd_apply(args) -> int:
     request = request_of(args)
     planner = Planner(request)
     manifest, done, ours = None, [], set()
-    todo, is_batch = frames.tasks(args.inputs, args.output, args.frames)
+    expansion = frames.expand(args.inputs, args.output, args.frames)
+    todo, is_batch = expansion.tasks, expansion.batch
     into_folder = args.output.endswith(("/", os.sep)) or os.path.isdir(args.output)
     check_output_names(todo, args.overwrite, named=not into_folder)
     if is_batch and not args.no_manifest and any(t.frame is not None for t in todo):  # a frame sequence
@@ -129,12 +137,15 @@ def cmd_apply(args) -> int:
     except runner.Interrupted as exc:
         import signal
 
+        if exc.summary:
+            exc.summary.found = expansion.found_text()
         progress.finish(exc.summary.line() if exc.summary else None)
         print(f"relight: interrupted ({signal.Signals(exc.signum).name})", file=sys.stderr)
         return 128 + exc.signum
     except Exception:  # a usage error found by the batch, a scheduler that cannot be reached (ServiceFault)
         progress.clear()  # a progress line on the terminal; the error is one line of its own
         raise
+    summary.found = expansion.found_text()
     progress.finish(summary.line())
     return 1 if summary.failed else 0
 
@@ -147,7 +158,7 @@ def cmd_info(args) -> int:
 
     from relight.files.io import read_layout
     from relight.files.layers import describe
-    from relight.files.pipeline import input_space, layers_of
+    from relight.files.pipeline import layers_of
     from relight.request import parse_patterns
 
     flags = SimpleNamespace(
@@ -165,13 +176,29 @@ def cmd_info(args) -> int:
         print(f"{title}: {spec.width}x{spec.height}, {_layout(spec, sub.levels)}")
         types = sorted(set(_formats(spec)))
         print(f"  channels: {', '.join(safe_text(n) for n in spec.channelnames)} ({', '.join(types)})")
-        space, reason = input_space(spec, fmt, args.input_space)
-        print(f"  colour space: {safe_text(space)} ({safe_text(reason)})")
+        print(f"  colour space: {_space_line(spec, fmt, args)}")
         layers = layers_of(spec, flags)
         lines = describe(spec, layers) if layers else ["nothing relit: no R, G, B channels"]
         for line in lines:
             print(f"  {safe_text(line)}")
     return 0
+
+
+def _space_line(spec, fmt, args) -> str:
+    """The part's colour space and why, as the config given (or the default one) names it; a space the
+    config has no match for is said, not raised: info describes any valid header."""
+    from relight.colorimetry.spaces import load_config
+    from relight.files.pipeline import input_space, space_in_config
+
+    from ..errors import RelightError
+
+    space, reason = input_space(spec, fmt, args.input_space)
+    if reason != "--input-space":
+        try:
+            space, reason = space_in_config(space, reason, spec, fmt, load_config(args.config), args.input)
+        except RelightError as exc:
+            reason += f"; {str(exc).partition(': ')[2]}"
+    return f"{safe_text(space)} ({safe_text(reason)})"
 
 
 def _formats(spec):

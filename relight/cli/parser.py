@@ -65,8 +65,9 @@ def _apply(sub) -> None:
         "apply",
         help="relight image files from one illuminant to another",
         description="Relight one file, several files into a folder, or a frame sequence (shot.####.exr).",
-        epilog="exit status: 0 ok, 1 a file failed, 2 a usage error. Patterns: shot.####.exr or shot.%%04d.exr "
-        "(the frame number, zero-padded to the number of #); without --frames a pattern means the frames on disk.",
+        epilog="exit status: 0 ok, 1 a file failed, 2 a usage error. Patterns (fileseq): shot.####.exr, shot.@@@@.exr, "
+        "shot.%%04d.exr, shot.$F4.exr, tex.<UDIM>.exr (the frame number, zero-padded to the number of #; negative "
+        "frames as shot.-002.exr); without --frames a pattern means the frames on disk.",
     )
     p.add_argument("inputs", nargs="+", metavar="input", help="image file (EXR, HDR, TIFF, PNG, JPEG) or frame pattern")
     p.add_argument(
@@ -75,7 +76,9 @@ def _apply(sub) -> None:
         required=True,
         help="output file; with several inputs a folder (ending in /) or an output frame pattern",
     )
-    p.add_argument("--frames", help="frames of an input pattern: 1001-1100, 1001-1100x2, 1,5,7-9")
+    p.add_argument(
+        "--frames", help="frames of an input pattern (fileseq ranges): 1001-1100, 1001-1100x2, 1,5,7-9; --frames=-2-9"
+    )
     p.add_argument("--from", dest="source", required=True, help="old illuminant: r,g,b, a name, 3200K, SPD CSV, map")
     p.add_argument("--to", dest="target", required=True, help="new illuminant, same forms as --from")
     p.add_argument("--space", default="lin_rec709", help="working space (default lin_rec709)")
@@ -95,9 +98,17 @@ def _apply(sub) -> None:
         "--allow-loss",
         action="append",
         metavar="KINDS",
-        help="accept an output that loses data, and report it: alpha, channels, clip, overflow (half values "
-        "past 65504), quantise, or all (comma-separated); without it such an output (HDR into PNG/JPEG, ...) "
+        help="accept an output that loses data, and report it: alpha, channels, clip, compression (a lossy "
+        "--compression), overflow (half values past 65504), quantise, or all (comma-separated); without it "
+        "such an output (HDR into PNG/JPEG, ...) "
         "is refused",
+    )
+    p.add_argument(
+        "--compression",
+        metavar="NAME",
+        help="EXR output compression, as oiiotool's: none, rle, zips, zip, piz, pxr24, b44, b44a, dwaa[:level], "
+        "dwab[:level], htj2k (default: the input's; zip when the input's is lossy: b44, b44a, dwaa, dwab); a "
+        "lossy one needs --allow-loss compression",
     )
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--skip-existing", action="store_true", help="leave frames whose output exists (counted skipped)")
@@ -140,6 +151,7 @@ def _info_and_listings(sub) -> None:
     )
     p.add_argument("input")
     p.add_argument("--input-space", help=argparse.SUPPRESS)
+    p.add_argument("--config", help=CONFIG_HELP + "; the file's space is looked up in it, by name or by primaries")
     _layer_options(p)
     p.set_defaults(run=cmd_info)
     sub.add_parser("methods", help="list the relight methods and what each needs").set_defaults(run=cmd_methods)

@@ -63,6 +63,46 @@ def input_space(spec, format_name: str, given: str | None = None) -> tuple:
     return default, f"{reason}; default for {format_name} files"
 
 
+_MATCH_NOTE = "matched by primaries"
+
+
+def space_in_config(space, reason: str, spec, format_name: str, config, path=None) -> tuple:
+    """``space`` (what :func:`input_space` found) as the config names it: itself when the config knows it,
+    else the config's scene-linear space with the same primaries and white
+    (:func:`relight.colorimetry.matching.match_space`), or an :class:`UnsupportedInput` naming the config and
+    its nearest spaces. The file's RGB comes from its chromaticities, OpenEXR's default (Rec.709, D65) for
+    an untagged EXR, or the built-in studio config for a name (an interop ID) this config lacks."""
+    import numpy as np
+
+    from relight.colorimetry.matching import MATRIX_TOLERANCE, match_space, reference_matrix
+    from relight.colorimetry.spaces import config_name
+    from relight.files.metadata import DEFAULT_CHROMATICITIES, FileSpace, declares_by_name
+
+    if isinstance(space, FileSpace) or config.getColorSpace(str(space)) is not None:
+        return space, reason
+    chroma = spec.getattribute("chromaticities")
+    matrix = None
+    if not declares_by_name(spec) and chroma is not None and np.asarray(chroma).shape == (8,):
+        matrix = FileSpace(tuple(float(v) for v in chroma)).rgb_to_xyz()
+    elif not declares_by_name(spec) and format_name == "openexr":
+        matrix = FileSpace(DEFAULT_CHROMATICITIES).rgb_to_xyz()
+    else:
+        matrix = reference_matrix(str(space))
+    if matrix is None:
+        return space, reason  # nothing to match by: Planner.recipe names the space the config lacks
+    found = match_space(matrix, config)
+    if found.name is None:
+        raise UnsupportedInput(
+            f"{path}: colour space {space!r} ({reason}) is not in {config_name(config)}, and no scene-linear "
+            f"space of it has these primaries and white (RGB->XYZ within {MATRIX_TOLERANCE:g}; "
+            f"{found.nearest_text()}); pass --input-space"
+        )
+    return found.name, (
+        f"{reason}; {space!r} is not in {config_name(config)}: {_MATCH_NOTE} and white to {found.name!r} "
+        f"(RGB->XYZ within {found.distance:.2g}, tolerance {MATRIX_TOLERANCE:g})"
+    )
+
+
 @dataclass
 class Recipe:
     """A planned relight for one input space (and image size, for image-map lights), ready to apply."""
@@ -176,7 +216,10 @@ class Planner:
         return self._config
 
     def space_of(self, spec, format_name: str, path) -> tuple[str, str]:
-        return input_space(spec, format_name, self.settings.input_space)
+        space, reason = input_space(spec, format_name, self.settings.input_space)
+        if reason == "--input-space":
+            return space, reason
+        return space_in_config(space, reason, spec, format_name, self.config, path)
 
     def recipe(self, space, reason: str, shape, path=None) -> Recipe:
         """The recipe for pixels in ``space`` (a config name or a FileSpace) of this ``shape``."""
@@ -233,11 +276,12 @@ class Planner:
             "relight:to": f"{plan.target.name} {list(map(float, plan.target.rgb))}",
             "relight:space": plan.space.name,
         }
+        matched = (f"input space {space!r}: {reason.rpartition('; ')[2]}",) if _MATCH_NOTE in reason else ()
         return Recipe(
             matrix=plan.matrix,
             interop=interop or None,
             attributes=attributes,
-            warnings=tuple(plan.plan.warnings),
+            warnings=tuple(plan.plan.warnings) + matched,
             description=f"input space: {space} ({reason})\n{plan.describe()}",
             plan=plan,
             any_shape=plan.source.map is None and plan.target.map is None,
@@ -320,6 +364,36 @@ def probe(path: str, planner: Planner) -> None:
 def relight_file(
     task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False, on_written=None
 ) -> Recipe:
+    """Read ``task.source``, relight it, write ``task.output`` (:func:`_relight_file`), with the output's
+    compression chosen by the header policy (:mod:`relight.files.headers`): ``--compression``, else the
+    input's, a lossy input compression replaced by a lossless one (said in the recipe's notes), a lossy
+    ``--compression`` counted as a ``compression`` loss."""
+    from relight.files.headers import check_compression, compression_choice, compression_losses
+    from relight.files.io import output_format, read_header
+    from relight.files.outputs import verdict
+
+    requested = check_compression(getattr(planner.settings, "compression", None))
+    out_format = output_format(task.output)
+    if requested and out_format != "openexr":
+        raise UsageError(f"{task.output}: --compression names an EXR compression; this output is {out_format}")
+    notes = []
+    if out_format == "openexr":
+        _, specs = read_header(task.source)
+        loss = verdict(compression_losses(specs, requested, out_format), getattr(planner.settings, "allow_loss", ()),
+                       task.output)  # fmt: skip
+        notes += [loss] if loss else []
+        notes += [f"{task.output}: {n}" for n in dict.fromkeys(compression_choice(s, requested)[1] for s in specs) if n]
+    extra = {"compression": requested} if requested else {}
+    recipe = _relight_file(task, planner, overwrite=overwrite, make_folders=make_folders, on_written=on_written,
+                           extra=extra)  # fmt: skip
+    if notes:
+        recipe = dataclasses.replace(recipe, notes=(*recipe.notes, *notes))
+    return recipe
+
+
+def _relight_file(
+    task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False, on_written=None, extra=None
+) -> Recipe:
     """Read ``task.source``, relight the colour layers of every part, write ``task.output`` atomically.
 
     Returns the recipe of the first relit part (what the manifest's parameter digest is made from), with
@@ -363,7 +437,7 @@ def relight_file(
             work,
             overwrite=overwrite,
             tags=tags,
-            attributes=first.attributes,
+            attributes={**first.attributes, **(extra or {})},
             allow=allow,
             on_written=on_written,
         )
@@ -400,7 +474,7 @@ def relight_file(
                 overwrite=overwrite,
                 pixel_type="half" if in_half else "float",
                 color_interop_id=recipe.interop,
-                attributes=recipe.attributes,
+                attributes={**recipe.attributes, **(extra or {})},
                 finish=before_commit,
                 on_written=on_written,
             )
@@ -427,7 +501,7 @@ def relight_file(
         done.image,
         overwrite=overwrite,
         color_interop_id=done.tags,
-        attributes=first.attributes,
+        attributes={**first.attributes, **(extra or {})},
         on_written=on_written,
     )
     return dataclasses.replace(first, notes=(done.note,)) if done.note else first
