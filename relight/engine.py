@@ -9,10 +9,15 @@ colour spaces take the per-pixel path.
 
 from __future__ import annotations
 
+import dataclasses
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
+from relight.colorimetry import guard
+
+from .errors import RelightWarning, UnstableRelight
 from .methods import Context, Plan, coefficients_for, fmt
 from .methods import get as get_method
 from .operators import DEFAULT_THRESHOLD, apply_matrix
@@ -136,11 +141,12 @@ def plan_relight(
         k = load_coefficients(k, cmfs=cmfs, config=cfg)
     if (coefficients is not None or alpha is not None or blend is not None) and method_obj.name != "bilinear":
         raise ValueError("coefficients, alpha and blend control the bilinear method only")
+    guard.check_controls(alpha, blend)
     if alpha is not None or blend is not None:
         k = k if isinstance(k, Coefficients) else coefficients_for(Context(ws, cmfs=cmfs))
         k = k.with_transfer(alpha) if alpha is not None else k.blend(blend)
     ctx = Context(ws, coefficients=k, threshold=threshold, cmfs=cmfs, options=dict(method_options or {}))
-    plan = method_obj.plan(src, dst, ctx)
+    plan = guarded_plan(method_obj, src, dst, ctx)
 
     if negative not in NEGATIVE_POLICIES:
         raise ValueError(f"negative must be one of {', '.join(NEGATIVE_POLICIES)}, got {negative!r}")
@@ -157,6 +163,26 @@ def plan_relight(
             else:
                 rp["encoded_input"] = True
     return RelightPlan(**rp)
+
+
+def guarded_plan(method, source, target, ctx: Context) -> Plan:
+    """``method``'s plan for two resolved lights, through the one light check
+    (:mod:`relight.colorimetry.guard`): each light checked, a light to itself the identity (exactly, for
+    every method), the method's own conditioning test, no raw numpy error, the plan's grey gain checked.
+    Warnings go into ``plan.warnings``; a refusal is an :class:`~relight.errors.UnstableRelight`."""
+    check = None if method.check is None else (lambda s, t: method.check(s, t, ctx))
+    notes = guard.check_lights(source, target, ctx.space, method.name, cmfs=ctx.cmfs, method_check=check)
+    if guard.same_light(source, target):
+        return Plan(f"identity: the old and new lights are the same light ({source.name})", np.eye(3), None, notes)
+    try:
+        plan = method.plan(source, target, ctx)
+    except np.linalg.LinAlgError as exc:  # a safety net: every method tests its own conditioning first
+        raise UnstableRelight(
+            f"{method.name} cannot relight from {guard.label(source)} to {guard.label(target)} in {ctx.space.name}: "
+            f"its fit is singular ({exc}); use {guard.BOUNDED}"
+        ) from None
+    notes += tuple(plan.warnings) + guard.check_plan(plan, source, target, ctx.space, method.name)
+    return dataclasses.replace(plan, warnings=tuple(dict.fromkeys(notes)))
 
 
 def plan_request(request: RelightRequest, *, input_space=None, shape=None, config=None, **options) -> RelightPlan:
@@ -181,8 +207,6 @@ def plan_request(request: RelightRequest, *, input_space=None, shape=None, confi
 def _fit_map(light, shape, resample_map):
     if light.map is None or tuple(light.map.shape[:2]) == tuple(shape):
         return light
-    import dataclasses
-
     return dataclasses.replace(light, map=resample_map(light.map, *shape))
 
 
@@ -198,7 +222,10 @@ def relight(pixels, source, target, *, space="lin_rec709", method="bilinear", ou
     request = RelightRequest(source, target, space=space, method=method, **fields)
     pixels = np.asarray(pixels)
     shape = pixels.shape[:2] if pixels.ndim == 3 else None
-    return plan_request(request, shape=shape, **options).apply(pixels, out=out)
+    planned = plan_request(request, shape=shape, **options)
+    for note in planned.plan.warnings:  # what the command line prints and the service sends as a header
+        warnings.warn(note, RelightWarning, stacklevel=2)
+    return planned.apply(pixels, out=out)
 
 
 #: The options of :func:`relight` that belong to the request; the rest go to the engine (cmfs, threshold...).

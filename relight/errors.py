@@ -19,8 +19,10 @@ __all__ = [
     "NotExportable",
     "OutputExists",
     "RelightError",
+    "RelightWarning",
     "ServiceFault",
     "UnknownName",
+    "UnstableRelight",
     "UnsupportedInput",
     "UsageError",
     "WorkerDied",
@@ -63,6 +65,18 @@ class NotExportable(UsageError):
     """The relight has no exact OCIO transform (a per-pixel method or an image-map light)."""
 
     kind = "not-exportable"
+
+
+class UnstableRelight(UsageError):
+    """A light, or a light pair for a method, that gives no stable relight: out of range, invisible to the
+    observer, or ill-conditioned for the method (a grey amplified past the gain limit, a singular fit).
+    The message names the light, the method and what to do instead (see docs/stability.md)."""
+
+
+class RelightWarning(UserWarning):
+    """A relight that was planned but deserves a word: a light outside the spectral locus, a regularised
+    fit, a plan amplifying a grey past the warning limit. :func:`relight.relight` warns with it; a plan
+    carries the same text in ``plan.warnings``."""
 
 
 class InputError(RelightError, ValueError):

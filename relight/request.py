@@ -6,9 +6,11 @@ HTTP service and :func:`relight.relight` all build a :class:`RelightRequest` and
 picklable: it is what goes to worker processes, and its fields (as ``dataclasses.asdict``) are what
 the resume manifest's parameter digest is made from. :func:`relight.engine.plan_request` plans it.
 
-Checking is cheap (names are looked up, nothing is computed) and uses only public functions of the
-modules that own each name; ``r,g,b`` text is read by :func:`relight.illuminants.parse_rgb`, the one
-parser of it.
+Checking is cheap (names are looked up, the lights resolved, no method planned) and uses only public
+functions of the modules that own each name; ``r,g,b`` text is read by
+:func:`relight.illuminants.parse_rgb`, the one parser of it. The lights go through the one light check
+(:mod:`relight.colorimetry.guard`) that the engine runs again when it plans, so a front refuses a bad
+light before it reads a file, with the message the engine would give.
 """
 
 from __future__ import annotations
@@ -17,16 +19,15 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from relight.colorimetry import guard
+
 from .errors import UnknownName, UsageError
-from .illuminants import check_form, parse_rgb
+from .illuminants import SPD_SUFFIXES, check_form, parse_rgb
 
 __all__ = ["LUMINANCE_RANGE", "NEGATIVE_POLICIES", "RelightRequest", "check_lights", "parse_rgb"]
 
-#: The luminance Y a light given as r,g,b may have (in its working space, where D65 and every named or
-#: spectral light have Y = 1), and the largest magnitude of each of its components. A relight scales the
-#: pixels by Y_to / Y_from: beyond this, lights such as 1e-30,1e-30,1e-30 or 1e308,1e308,1e308 give Inf
-#: or NaN pixels (and CLFs), not a relight.
-LUMINANCE_RANGE = (1e-6, 1e6)
+#: The luminance range of a light: :data:`relight.colorimetry.guard.LUMINANCE_RANGE`.
+LUMINANCE_RANGE = guard.LUMINANCE_RANGE
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,7 @@ class RelightRequest:
         alpha = parse_rgb(",".join(map(str, self.alpha)), "alpha") if self.alpha is not None else None
         if self.blend is not None and not math.isfinite(float(self.blend)):
             raise UsageError(f"blend must be a finite number, got {self.blend!r}")
+        guard.check_controls(alpha, self.blend)
         for what, light in (("from", self.source), ("to", self.target)):
             check_form(light, files=files, what=what)
         try:
@@ -96,7 +98,7 @@ class RelightRequest:
             raise UnknownName(str(exc).splitlines()[0]) from None
         if method != "bilinear" and (self.coefficients is not None or alpha is not None or self.blend is not None):
             raise UsageError("coefficients, alpha and blend control the bilinear method only")
-        check_lights(self.source, self.target, space, method)
+        check_lights(self.source, self.target, space, method, files=files)
         return dataclasses.replace(
             self,
             method=method,
@@ -119,49 +121,26 @@ def _negative_policy(policy) -> str:
     return policy
 
 
-def _triple(light):
-    """The r,g,b of a light given as three numbers (text, sequence or array), else None."""
-    import numpy as np
+def check_lights(source, target, space, method: str, *, files: bool = True) -> tuple[str, ...]:
+    """The one light check of :mod:`relight.colorimetry.guard` (what the engine runs when it plans), on lights
+    as a request gives them: warnings, or an :class:`~relight.errors.UnstableRelight` (a
+    :class:`UsageError`). Lights that are image maps are checked when the engine reads them."""
+    from .illuminants import resolve
+    from .methods import Context
+    from .methods import get as get_method
 
-    if isinstance(light, str):
-        try:
-            return np.array(parse_rgb(light), dtype=np.float64)
-        except UsageError:
-            return None
-    if isinstance(light, (tuple, list)) or (isinstance(light, np.ndarray) and light.ndim <= 1):
-        return np.array(light, dtype=np.float64).reshape(3)
-    return None
-
-
-def check_lights(source, target, space, method: str) -> None:
-    """:class:`UsageError` unless both lights are fit for the relight: an r,g,b light has finite components
-    within ±``LUMINANCE_RANGE[1]`` and a luminance within :data:`LUMINANCE_RANGE` (names, CCTs and spectra
-    are normalised to Y = 1); and a division channel by channel (``classical``) is held to ⊘'s conditioning
-    policy: below :data:`relight.operators.DEFAULT_THRESHOLD` it would blow a channel up, and it has no
-    regularised form (``bilinear`` regularises its quotient there, with a warning)."""
-    import numpy as np
-
-    low, high = LUMINANCE_RANGE
+    resolved = []
     for what, light in (("from", source), ("to", target)):
-        rgb = _triple(light)
-        if rgb is None:
-            continue
-        with np.errstate(all="ignore"):
-            y = float(space.rgb_to_xyz[1] @ rgb)
-        if not (np.all(np.isfinite(rgb)) and np.abs(rgb).max() <= high and low <= y <= high):
-            raise UsageError(
-                f"{what}: light {light!r} has luminance {y:.3g} in {space.name}; a light needs a luminance from "
-                f"{low:g} to {high:g} (D65 and named lights have 1) and components within ±{high:g}"
-            )
-    rgb = _triple(source)
-    if method == "classical" and rgb is not None:
-        from .coefficients import coefficients
-        from .operators import DEFAULT_THRESHOLD, conditioning
-
-        score = float(conditioning(rgb, coefficients("classical")))
-        if not score >= DEFAULT_THRESHOLD:
-            text = ",".join(f"{float(v):g}" for v in rgb)
-            raise UsageError(
-                f"from: classical divides channel by channel by {text}, whose conditioning {score:.2g} is below "
-                f"{DEFAULT_THRESHOLD:g}: a channel would blow up (bilinear regularises such a quotient)"
-            )
+        form = check_form(light, files=files, what=what)
+        if form == "map" or (form == "file" and not str(light).lower().endswith(SPD_SUFFIXES)):
+            return ()
+        try:
+            resolved.append(resolve(light, space))
+        except UsageError:
+            raise
+        except ValueError as exc:  # an SPD file or spectrum that is no light
+            raise UsageError(f"{what}: {str(exc).splitlines()[0]}") from None
+    method_obj = get_method(method)
+    ctx = Context(space)
+    check = None if method_obj.check is None else (lambda s, t: method_obj.check(s, t, ctx))
+    return guard.check_lights(*resolved, space, method_obj.name, cmfs=ctx.cmfs, method_check=check)

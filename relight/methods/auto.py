@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from relight.colorimetry import guard
+
 from . import rootpoly, spectral
 from .base import LRU, Context, Method, Plan, fmt, is_map
 
@@ -161,12 +163,12 @@ def expected_errors(source, target, ctx: Context, candidates: Sequence[Method]) 
     eval_ctx = Context(ctx.space, ctx.coefficients, ctx.threshold, ctx.cmfs, {"kernel": "numpy"})
     preds = {}
     for method in candidates:
-        if method.name in ("spectral-fit", "spectral-fit:rootpoly"):
-            preds[method.name] = _cross_validated(method.name, c_s, c_t, s, t, ctx.space)
-            continue
-        try:
+        try:  # a candidate that cannot plan (or fit, cross-validated) is dropped, never raised
+            if method.name in ("spectral-fit", "spectral-fit:rootpoly"):
+                preds[method.name] = _cross_validated(method.name, c_s, c_t, s, t, ctx.space)
+                continue
             plan = method.plan(source, target, eval_ctx)
-        except ValueError:
+        except ValueError:  # numpy's LinAlgError and relight's UnstableRelight are ValueErrors
             preds[method.name] = None
             continue
         preds[method.name] = c_s @ plan.matrix.T if plan.matrix is not None else plan.per_pixel(c_s.copy())
@@ -279,11 +281,42 @@ def choose(errors: dict[str, float], tolerance: float, margin: float = MARGIN) -
     raise AssertionError("unreachable: the best is within its own bound")  # pragma: no cover
 
 
+def bounded(source, target, ctx: Context, pool: Sequence[Method]) -> tuple[list[Method], str]:
+    """The candidates of ``pool`` that can plan this pair with a grey gain of at most
+    :data:`relight.colorimetry.guard.GAIN_LIMIT` (:func:`relight.colorimetry.guard.grey_gain`), and what
+    was dropped and why; when none is bounded, the one of least gain."""
+    eval_ctx = Context(ctx.space, ctx.coefficients, ctx.threshold, ctx.cmfs, {"kernel": "numpy"})
+    gains, dropped = {}, []
+    for method in pool:
+        try:
+            gains[method.name] = guard.grey_gain(method.plan(source, target, eval_ctx), source, target, ctx.space)
+        except ValueError as exc:  # refused by its own conditioning test, or a fit that cannot be made
+            dropped.append(f"{method.name} cannot plan ({str(exc).split(':')[0]})")
+    kept = [m for m in pool if gains.get(m.name, np.inf) <= guard.GAIN_LIMIT]
+    dropped += [f"{n} amplifies a grey {g:.3g}x" for n, g in gains.items() if g > guard.GAIN_LIMIT]
+    if not kept and gains:
+        least = min(gains, key=gains.get)
+        kept = [m for m in pool if m.name == least]
+        dropped.append(f"none within a grey gain of {guard.GAIN_LIMIT:g}: the least, {least}, kept")
+    if not kept:
+        raise guard.UnstableRelight(
+            f"auto: no candidate can relight from {guard.label(source)} to {guard.label(target)} "
+            f"({'; '.join(dropped)}); check the lights"
+        )
+    return kept, (f"; dropped: {', '.join(dropped)}" if dropped else "")
+
+
 def decide(source, target, ctx: Context, candidates: Sequence[Method]) -> tuple[str, str]:
     """(method, reason) for this light pair; cached per pair, space, coefficients, tolerance and candidates."""
     tolerance = float(ctx.options.get("tolerance", DEFAULT_TOLERANCE))
     if is_map(source) or is_map(target):
-        return _map_rule(source, target, ctx)
+        name, why = _map_rule(source, target, ctx)
+        if name == "classical":
+            try:
+                guard.check_divisor(source, "classical", ctx.threshold)
+            except ValueError:
+                return "bilinear", f"{why}, but classical cannot divide by the old map (a channel near zero): bilinear"
+        return name, why
     spectral_mode = source.sd is not None and target.sd is not None
     pool = candidates if spectral_mode else [m for m in candidates if m.name in RGB_CANDIDATES]
     if ctx.options.get("matrix_only"):
@@ -297,6 +330,13 @@ def decide(source, target, ctx: Context, candidates: Sequence[Method]) -> tuple[
     key = (lights, None if k is None else k.K.tobytes(), ctx.threshold, tolerance, tuple(m.name for m in pool))
 
     def decision() -> tuple[str, str]:
+        kept, dropped = bounded(source, target, ctx, pool)
+        name, why = _ranked(kept)
+        return name, why + dropped
+
+    def _ranked(pool) -> tuple[str, str]:
+        if len(pool) == 1:
+            return pool[0].name, "the only candidate that plans a bounded relight"
         if spectral_mode:
             name, why = choose(expected_errors(source, target, ctx, pool), tolerance)
             return name, f"{why}, over the 238 measured training reflectances (fits cross-validated)"

@@ -55,6 +55,9 @@ class Method:
     needs: str  # "RGB" or "SPDs"
     summary: str
     plan: Callable  # (source: Illuminant, target: Illuminant, ctx: Context) -> Plan
+    #: The method's own cheap test of the lights (r,g,b only; a plan runs it too): (source, target, ctx) ->
+    #: warnings, or an UnstableRelight. RelightRequest.checked runs it before any file is read.
+    check: Callable | None = None
 
 
 class LRU:

@@ -5,7 +5,11 @@ data: ``M = T⁻¹ diag(T t / T s) T`` (XYZ; s, t the two lights). ``cat:learned
 :data:`SENSORS` learned sensors instead of three, ``M = T⁺ diag(T t / T s) T`` (T⁺ the pseudo-inverse of
 the 4x3 T, T⁺ T = I), which still maps white to white exactly (M s = t), a light to itself to the
 identity, and scales with the lights (M(k s, t) = M(s, t) / k); the fourth sensor gives the diagonal one
-more degree of freedom than a cone space has. T is learned for relighting itself (spectral sharpening,
+more degree of freedom than a cone space has. One property of a von Kries transform it does not keep:
+**invertibility**. M(t, s) M(s, t) = T⁺ diag(g)⁻¹ (T T⁺) diag(g) T, and T T⁺ is a projection onto a
+3-dimensional subspace of the four sensors, so the round trip is the identity only when the gains
+g = T t / T s are all equal (two lights of one chromaticity) or, for three sensors, always; D65 -> A -> D65
+is off by about 1% of a grey, far-apart lights by much more (docs/stability.md, the round-trip column). T is learned for relighting itself (spectral sharpening,
 Finlayson, Drew & Funt 1994, fitted by optimisation rather than derived): it minimises the mean CIEDE2000
 of relights between pairs of training lights (:func:`relight.methods.training.training_lights`: CIE A, the
 D series, FL1-FL12, Planckian, daylight, filtered, narrow-band and phosphor-LED lights) over the 238
@@ -25,6 +29,8 @@ import json
 from pathlib import Path
 
 import numpy as np
+
+from relight.colorimetry import guard
 
 from .base import Context, Method, Plan, fmt, global_only
 
@@ -77,17 +83,23 @@ def von_kries(t: np.ndarray, xyz_s: np.ndarray, xyz_t: np.ndarray) -> np.ndarray
     return np.einsum("cd,...d,de->...ce", np.linalg.pinv(t), gains, t)
 
 
-def _learned(source, target, ctx: Context) -> Plan:
+def _check(source, target, ctx: Context) -> tuple[str, ...]:
+    """The sensors' responses to both lights: refused where one changes sign between them or its gain is
+    past the CATs' limit (:func:`relight.colorimetry.guard.check_cone_gains`), or a light is outside the locus."""
     global_only("cat:learned", source, target)
+    guard.check_in_locus("cat:learned", source, target, ctx.space, ctx.cmfs)
     xyz_s, xyz_t = ctx.space.rgb_to_xyz @ source.rgb, ctx.space.rgb_to_xyz @ target.rgb
     if xyz_s[1] <= 0 or xyz_t[1] <= 0:
-        raise ValueError("a chromatic adaptation needs illuminants with positive luminance")
+        raise guard.UnstableRelight("cat:learned: a chromatic adaptation needs illuminants with positive luminance")
     t = sensors()
-    if not ((xyz_s @ t.T) * (xyz_t @ t.T) > 0).all():  # a gain must be positive: same sign, never zero
-        raise ValueError(
-            f"cat:learned cannot adapt from {fmt(source.rgb)} to {fmt(target.rgb)}: a learned sensor's response "
-            "changes sign between the two lights (a light far outside the spectral locus)"
-        )
+    guard.check_cone_gains("cat:learned", t @ xyz_s, t @ xyz_t, xyz_s[1], xyz_t[1], source, target, signed=True)
+    return ()
+
+
+def _learned(source, target, ctx: Context) -> Plan:
+    _check(source, target, ctx)
+    xyz_s, xyz_t = ctx.space.rgb_to_xyz @ source.rgb, ctx.space.rgb_to_xyz @ target.rgb
+    t = sensors()
     m = ctx.space.xyz_to_rgb @ von_kries(t, xyz_s, xyz_t) @ ctx.space.rgb_to_xyz
     what = f"von Kries in {len(t)} sensors learned for relighting"
     return Plan(f"{what} from {fmt(source.rgb)} to {fmt(target.rgb)}", m)
@@ -98,6 +110,7 @@ LEARNED = Method(
     "RGB",
     "von Kries in sensors learned for relighting over the training lights (RGB of the lights only), via CIE XYZ",
     _learned,
+    _check,
 )
 METHODS = (LEARNED,)
 

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from relight.colorimetry import guard
+
 from .base import Context, Method, Plan
 from .spectral import FITS, _need_spds, colours_under, light_on_grid, spd_key
 
@@ -83,31 +85,47 @@ def de94_jacobians(rgb: np.ndarray, white_rgb: np.ndarray, space) -> np.ndarray:
     return rot @ j @ m
 
 
-def fit_weighted(x: np.ndarray, y: np.ndarray, jac: np.ndarray, x_white: np.ndarray, y_white: np.ndarray):
+def fit_weighted(
+    x: np.ndarray, y: np.ndarray, jac: np.ndarray, x_white: np.ndarray, y_white: np.ndarray, *,
+    limit: float = guard.ROOTPOLY_CONDITION_LIMIT, report: list | None = None,
+):  # fmt: skip
     """M (3, p) minimising Σ_k ||J_k (M x_k − y_k)||² subject to M x_white = y_white (closed form).
 
-    ``x`` (N, p) are the terms, ``y`` (N, 3) the targets, ``jac`` (N, 3, 3) the per-sample weights.
+    ``x`` (N, p) are the terms, ``y`` (N, 3) the targets, ``jac`` (N, 3, 3) the per-sample weights. Normal
+    equations whose condition number exceeds ``limit`` (a narrow-band old light: the six terms of its
+    colours nearly collinear) are Tikhonov-regularised down to it; white stays exact. ``report``: a list
+    the condition number before regularisation is appended to.
     """
     n, p = x.shape
     a = np.einsum("kij,kq->kijq", jac, x).reshape(n * 3, 3 * p)  # row-major vec(M): M[j, q] at j * p + q
     rhs = np.einsum("kij,kj->ki", jac, y).reshape(-1)
     constraint = np.kron(np.eye(3), x_white[None, :])  # (3, 3p): M x_white
-    kkt = np.block([[a.T @ a, constraint.T], [constraint, np.zeros((3, 3))]])
+    normal, cond = guard.regularised_normal(a.T @ a, limit)
+    if report is not None:
+        report.append(cond)
+    kkt = np.block([[normal, constraint.T], [constraint, np.zeros((3, 3))]])
     solution = np.linalg.solve(kkt, np.concatenate([a.T @ rhs, y_white]))
     return solution[: 3 * p].reshape(3, p)
 
 
 def fit_pair(source, target, ctx: Context) -> np.ndarray:
     """The 3x6 root-polynomial matrix for this light pair (uncached; :func:`plan` caches it)."""
+    return _fit_with_notes(source, target, ctx)[0]
+
+
+def _fit_with_notes(source, target, ctx: Context) -> tuple[np.ndarray, tuple[str, ...]]:
+    """:func:`fit_pair` and the warning of a regularised fit."""
     from .training import measured_reflectances
 
     refl = measured_reflectances(ctx.cmfs)
     c_s = colours_under(refl, light_on_grid(source, ctx.cmfs), ctx.space, ctx.cmfs)
     c_t = colours_under(refl, light_on_grid(target, ctx.cmfs), ctx.space, ctx.cmfs)
     s, t = np.asarray(source.rgb, float), np.asarray(target.rgb, float)
-    m = fit_weighted(terms(c_s), c_t, de94_jacobians(c_t, t, ctx.space), terms(s), t)
+    cond: list = []
+    m = fit_weighted(terms(c_s), c_t, de94_jacobians(c_t, t, ctx.space), terms(s), t, report=cond)
     m.flags.writeable = False
-    return m
+    limit = guard.ROOTPOLY_CONDITION_LIMIT
+    return m, (guard.regularised_note("spectral-fit:rootpoly", source, cond[0], limit),) if cond[0] > limit else ()
 
 
 def apply_terms(c: np.ndarray, m: np.ndarray, *, kernel: str = "numba") -> np.ndarray:
@@ -131,7 +149,7 @@ def _rootpoly(source, target, ctx: Context) -> Plan:
     name = "spectral-fit:rootpoly"
     _need_spds(name, source, target)
     key = ("rootpoly", spd_key(source, ctx.space, ctx.cmfs), spd_key(target, ctx.space, ctx.cmfs))
-    m = FITS.get(key, lambda: fit_pair(source, target, ctx))
+    m, notes = FITS.get(key, lambda: _fit_with_notes(source, target, ctx))
     kernel = ctx.options.get("kernel", "numba")
 
     def per_pixel(c, m=m):
@@ -141,6 +159,7 @@ def _rootpoly(source, target, ctx: Context) -> Plan:
         f"{name}: degree-2 root-polynomial, ΔE94-weighted least squares over 238 measured reflectances, "
         f"white preserved, per pixel, from {source.name} to {target.name}",
         per_pixel=per_pixel,
+        warnings=notes,
     )
 
 

@@ -29,6 +29,8 @@ import functools
 
 import numpy as np
 
+from relight.colorimetry import guard
+
 from ..coefficients import resolve_cmfs
 from .base import LRU, Context, Method, Plan, global_only
 
@@ -241,9 +243,15 @@ def _mallett_a(light, ctx: Context) -> np.ndarray:
 
 
 def _mallett(source, target, ctx: Context) -> Plan:
-    """M = A_T A_S⁻¹: the weights w = A_S⁻¹ c of Mallett's basis (a spectral divide), integrated under T."""
+    """M = A_T A_S⁻¹: the weights w = A_S⁻¹ c of Mallett's basis (a spectral divide), integrated under T.
+
+    Under a narrow-band old light the three basis spectra give nearly one colour and A_S is nearly
+    singular: refused past :data:`relight.colorimetry.guard.BASIS_CONDITION_LIMIT` (no regularised A_S⁻¹
+    would still map white to white)."""
     _need_spds("spectral:mallett2019", source, target)
-    m = _mallett_a(target, ctx) @ np.linalg.inv(_mallett_a(source, ctx))
+    a_s = _mallett_a(source, ctx)
+    guard.check_basis("spectral:mallett2019", a_s, source)
+    m = _mallett_a(target, ctx) @ np.linalg.inv(a_s)
     return Plan(f"Mallett 2019 spectral primaries: A_T A_S⁻¹ from {source.name} to {target.name}", matrix=m)
 
 
@@ -266,10 +274,20 @@ def training_reflectances(cmfs: str) -> np.ndarray:
     return _readonly(np.stack(rows))
 
 
-def fit_matrix(c_s: np.ndarray, c_t: np.ndarray, white_s=None, white_t=None) -> np.ndarray:
+def fit_matrix(
+    c_s: np.ndarray, c_t: np.ndarray, white_s=None, white_t=None, *, limit: float = guard.FIT_CONDITION_LIMIT,
+    report: list | None = None,
+) -> np.ndarray:  # fmt: skip
     """The 3x3 M minimising Σ ||M c_s - c_t||² over the rows; with ``white_s``/``white_t``, subject to
-    M white_s = white_t exactly (a Lagrange multiplier per row)."""
-    gram = c_s.T @ c_s
+    M white_s = white_t exactly (a Lagrange multiplier per row).
+
+    Normal equations whose condition number exceeds ``limit`` (colours under a narrow-band light, nearly
+    of one chromaticity) are Tikhonov-regularised down to it
+    (:func:`relight.colorimetry.guard.regularised_normal`); white stays exact. ``report``: a list the
+    condition number before regularisation is appended to."""
+    gram, cond = guard.regularised_normal(c_s.T @ c_s, limit)
+    if report is not None:
+        report.append(cond)
     m = np.linalg.solve(gram, c_s.T @ c_t).T
     if white_s is not None:
         u = np.linalg.solve(gram, white_s)
@@ -312,22 +330,26 @@ def _spectral_fit(objective: str):
         _need_spds(name, source, target)
         key = (objective, spd_key(source, ctx.space, ctx.cmfs), spd_key(target, ctx.space, ctx.cmfs))
 
-        def fit() -> np.ndarray:
+        def fit() -> tuple[np.ndarray, tuple[str, ...]]:
             refl = training_reflectances(resolve_cmfs(ctx.cmfs))
             c_s = colours_under(refl, light_on_grid(source, ctx.cmfs), ctx.space, ctx.cmfs)
             c_t = colours_under(refl, light_on_grid(target, ctx.cmfs), ctx.space, ctx.cmfs)
             s, t = np.asarray(source.rgb, float), np.asarray(target.rgb, float)
-            m = fit_matrix(c_s, c_t, s, t)
+            cond: list = []
+            m = fit_matrix(c_s, c_t, s, t, report=cond)
             if objective == "de2000":
                 m = _fit_de2000(c_s, c_t, m, s, t, ctx.space)
-            return _readonly(m)
+            limit = guard.FIT_CONDITION_LIMIT
+            notes = (guard.regularised_note(name, source, cond[0], limit),) if cond[0] > limit else ()
+            return _readonly(m), notes
 
-        matrix = FITS.get(key, fit)
+        matrix, notes = FITS.get(key, fit)
         what = "least squares in RGB" if objective == "rgb" else "least ΔE00²"
         return Plan(
             f"{name}: {what} over {len(training_reflectances(resolve_cmfs(ctx.cmfs)))} measured reflectances, "
             f"white preserved, from {source.name} to {target.name}",
             matrix=matrix,
+            warnings=notes,
         )
 
     return plan
