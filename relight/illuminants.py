@@ -351,6 +351,16 @@ def _parse_triple(text: str):
         return None
 
 
+def _non_finite_triple(text: str) -> bool:
+    """Whether ``text`` is three numbers of which one is not finite (``inf,1,1``): no name, CCT or file."""
+    fields = [x for x in _SEPARATORS.split(str(text).strip().strip("()[]")) if x]
+    try:
+        values = [float(x) for x in fields]
+    except ValueError:
+        return False
+    return len(values) == 3 and not all(np.isfinite(values))
+
+
 def check_form(spec, *, files: bool = True, what: str = "illuminant") -> str:
     """The form of a light without resolving it: "rgb", "cct", "name", "file", "spectrum" or "map".
 
@@ -379,6 +389,8 @@ def check_form(spec, *, files: bool = True, what: str = "illuminant") -> str:
         except ValueError as exc:
             raise UsageError(f"{what}: {exc}") from None
         return "rgb"
+    if _non_finite_triple(text):
+        raise UsageError(f"{what}: illuminant {text!r} is not finite: a light is three finite numbers r,g,b")
     if _NUMBERS.fullmatch(text):
         raise UsageError(f"{what}: illuminant {text!r} is not 3 numbers")
     if match := _CCT.match(text):
@@ -464,6 +476,8 @@ def resolve(spec, space, *, cmfs: str = DEFAULT_CMFS) -> Illuminant:
     text = spec.strip()
     if (values := _parse_triple(text)) is not None:
         return _from_triple(values, spec)
+    if _non_finite_triple(text):
+        raise _bad(spec, f"illuminant {spec!r} is not finite")
     if _NUMBERS.fullmatch(text):
         raise _bad(spec, f"illuminant {spec!r} is not 3 numbers")
     if match := _CCT.match(text):

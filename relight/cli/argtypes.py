@@ -6,10 +6,36 @@ import argparse
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line usage errors (exit code 2)."""
+    """argparse with one-line usage errors (exit code 2).
+
+    argparse takes a value that starts with ``-`` and is not one number (``-1,-1,-1``) for an option, and
+    says only that the option expected a value: the error then says to attach it (``--from=-1,-1,-1``).
+    """
+
+    def parse_known_args(self, args=None, namespace=None):
+        import sys
+
+        self._argv = list(sys.argv[1:] if args is None else args)
+        return super().parse_known_args(args, namespace)
 
     def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+        hint = _attach_hint(message, getattr(self, "_argv", []))  # a subcommand's parser records its own
+        self.exit(2, f"{self.prog}: error: {message}{hint} (see `{self.prog} --help`)\n")
+
+
+def _attach_hint(message: str, argv: list[str]) -> str:
+    """``; write --from=-1,-1,-1`` when argparse refused an option's value that starts with ``-``."""
+    import re
+
+    found = re.match(r"argument ([^:]+): expected one argument", message)
+    if not found:
+        return ""
+    names = found.group(1).split("/")
+    for i, token in enumerate(argv[:-1]):
+        value = argv[i + 1]
+        if token in names and value.startswith("-") and re.fullmatch(r"[-+0-9.eE,;\s()\[\]]+", value):
+            return f": a value that starts with '-' must be attached, write {token}={value}"
+    return ""
 
 
 def rgb_triple(text: str) -> tuple[float, float, float]:

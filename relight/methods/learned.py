@@ -8,9 +8,11 @@ identity, and scales with the lights (M(k s, t) = M(s, t) / k); the fourth senso
 more degree of freedom than a cone space has. One property of a von Kries transform it does not keep:
 **invertibility**. M(t, s) M(s, t) = T⁺ diag(g)⁻¹ (T T⁺) diag(g) T, and T T⁺ is a projection onto a
 3-dimensional subspace of the four sensors, so the round trip is the identity only when the gains
-g = T t / T s are all equal (two lights of one chromaticity) or, for three sensors, always; D65 -> A -> D65
-is off by about 1% of a grey, far-apart lights by much more (docs/stability.md, the round-trip column). T is learned for relighting itself (spectral sharpening,
-Finlayson, Drew & Funt 1994, fitted by optimisation rather than derived): it minimises the mean CIEDE2000
+g = T t / T s are all equal (two lights of one chromaticity) or, for three sensors, always: D65 -> A -> D65
+keeps a grey (D65's own white) but its matrix is off the identity by 0.013, 3200 K -> 10000 K -> 3200 K by
+0.12 (``tests/test_guard.py``; docs/stability.md counts it in the round-trip column). T is learned for
+relighting itself (spectral sharpening, Finlayson, Drew & Funt 1994, fitted by optimisation rather than
+derived): it minimises the mean CIEDE2000
 of relights between pairs of training lights (:func:`relight.methods.training.training_lights`: CIE A, the
 D series, FL1-FL12, Planckian, daylight, filtered, narrow-band and phosphor-LED lights) over the 238
 measured training reflectances, the truth being each reflectance's spectral colour under the new light.
