@@ -3,7 +3,8 @@
 :func:`benchmark` is the whole of ``relight bench``. Modules: :mod:`.data` (reflectance and light sets,
 spectral ground truth), :mod:`.accuracy` (the reflection and relighting tasks), :mod:`.speed` (Mpixel/s
 on a 4K image, and the libraries users would pick instead), :mod:`.stability` (failure rates per method
-and condition), :mod:`.chart` (the PNGs, matplotlib imported there only), :mod:`.run` (orchestration and
+and condition), :mod:`.hard_lights` (method x light class x working space through the one light check),
+:mod:`.chart` (the PNGs, matplotlib imported there only), :mod:`.run` (orchestration and
 output files). Importing this package loads nothing heavy.
 """
 
@@ -23,9 +24,10 @@ def check_output(output) -> None:
         raise UsageError(f"output folder's parent does not exist: {parent}")
 
 
-def benchmark(output, *, quick: bool = False, log=print) -> dict:
+def benchmark(output, *, quick: bool = False, stability_only: bool = False, log=print) -> dict:
     """Accuracy, speed, stability and the charts, written into the folder ``output`` (created): the whole
-    of ``relight bench`` (``quick``: a small image and a subset of the sets). Returns bench.json's content.
+    of ``relight bench`` (``quick``: a small image and a subset of the sets; ``stability_only``: the
+    stability and hard-light studies alone, :func:`relight.bench.run.run_stability`). Returns the JSON's content.
 
     Raises :class:`relight.errors.UsageError` for an output that cannot be a folder, or when matplotlib
     (the ``relight[bench]`` extra) is missing.
@@ -37,6 +39,6 @@ def benchmark(output, *, quick: bool = False, log=print) -> dict:
         import matplotlib  # noqa: F401
     except ImportError:
         raise UsageError("relight bench draws its chart with matplotlib: pip install 'relight[bench]'") from None
-    from .run import run
+    from .run import run, run_stability
 
-    return run(output, quick=quick, log=log)
+    return (run_stability if stability_only else run)(output, quick=quick, log=log)

@@ -1,6 +1,7 @@
 """The hard-light study: what every method does with hard lights, in every working space, through the engine.
 
-``relight bench --stability-only -o DIR`` (and the stability part of ``relight bench``) plans, with
+``relight bench --stability-only -o DIR`` (and the stability part of ``relight bench``; both write
+hard_lights.csv, .md and .png, :func:`write`) plans, with
 :func:`relight.engine.plan_relight` (what :func:`relight.relight`, the command line and the service run),
 every method between each light of :data:`CLASSES` and D65, both ways, and from each light to itself, in
 each working space of :data:`SPACES`, and counts per method, light class and space:
@@ -31,9 +32,10 @@ import warnings
 
 import numpy as np
 
-#: The working spaces of the study (the full run); the quick run takes the first two.
+#: The working spaces of the study (the full run); the quick run (tests, ``relight bench --quick``) takes
+#: the first, two lights per class, and no :data:`SLOW` method.
 SPACES = ("lin_rec709", "lin_p3d65", "lin_rec2020", "ACEScg", "ACES2065-1")
-QUICK_SPACES = SPACES[:2]
+QUICK_SPACES = SPACES[:1]
 #: The light every hard light is relit to and from.
 REFERENCE = "D65"
 #: White mapped, grey round trip: relative tolerances.
@@ -205,7 +207,8 @@ def run(quick: bool = False, log=print) -> dict:
                         total[k] += v
                 rows.append(total)
         log(f"  hard lights: {space} done ({time.perf_counter() - t0:.0f} s)")
-    return dict(rows=rows, totals=totals(rows), spaces=list(spaces), methods=methods, seconds=time.perf_counter() - t0)
+    seconds = time.perf_counter() - t0
+    return dict(rows=rows, totals=totals(rows), spaces=list(spaces), methods=methods, quick=quick, seconds=seconds)
 
 
 def totals(rows: list[dict]) -> list[dict]:
@@ -217,6 +220,23 @@ def totals(rows: list[dict]) -> list[dict]:
         for k in COUNTS:
             acc[k] += r[k]
     return list(out.values())
+
+
+def write(result: dict, outdir: str, command: str) -> list[str]:
+    """hard_lights.csv (a row per method, class and space), hard_lights.md (:func:`table`) and
+    hard_lights.png (:func:`figure`) into ``outdir``; their names."""
+    import csv
+    import os
+
+    with open(os.path.join(outdir, "hard_lights.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["method", "light_class", "space", *COUNTS])
+        w.writeheader()
+        w.writerows(result["rows"])
+    spaces = ", ".join(result["spaces"])
+    with open(os.path.join(outdir, "hard_lights.md"), "w", encoding="utf-8") as f:
+        f.write(f"`{command}`; working spaces: {spaces}; cells: refused/warned/cases\n\n{table(result)}\n")
+    figure(result, os.path.join(outdir, "hard_lights.png"), f"{command}  (working spaces: {spaces})")
+    return ["hard_lights.csv", "hard_lights.md", "hard_lights.png"]
 
 
 def table(result: dict) -> str:
@@ -279,4 +299,4 @@ def figure(result: dict, path: str, title: str) -> None:
     plt.close(fig)
 
 
-__all__ = ["CLASSES", "COUNTS", "SPACES", "figure", "light_classes", "run", "table", "totals"]
+__all__ = ["CLASSES", "COUNTS", "SPACES", "figure", "light_classes", "run", "table", "totals", "write"]

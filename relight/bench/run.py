@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from . import accuracy, chart, data, speed, stability
+from . import accuracy, chart, data, hard_lights, speed, stability
 
 
 def _jsonable(x):
@@ -55,9 +55,28 @@ def chart_points(acc: dict, spd: dict) -> dict[str, list[dict]]:
     return out
 
 
+def run_stability(outdir: str, quick: bool = False, log=print) -> dict:
+    """``relight bench --stability-only``: the stability study and the hard-light study alone, into
+    ``outdir`` (created): stability.json, stability.csv and :func:`relight.bench.hard_lights.write`'s files."""
+    os.makedirs(outdir, exist_ok=True)
+    t0 = time.perf_counter()
+    command = "relight bench --stability-only" + (" --quick" if quick else "") + f" -o {outdir}"
+    log("stability")
+    stab = stability.run(quick, log)
+    log("hard lights")
+    hard = hard_lights.run(quick, log)
+    written = hard_lights.write(hard, outdir, command)
+    result = dict(command=command, quick=quick, stability=stab, hard_lights=hard, seconds=time.perf_counter() - t0)
+    with open(os.path.join(outdir, "stability.json"), "w") as f:
+        json.dump(_jsonable(result), f, indent=1, ensure_ascii=False)
+    _csv(os.path.join(outdir, "stability.csv"), stab["rows"])
+    log(f"wrote {outdir}/stability.json, stability.csv, {', '.join(written)} in {result['seconds']:.1f} s")
+    return result
+
+
 def run(outdir: str, quick: bool = False, log=print) -> dict:
-    """Run everything and write bench.json, accuracy.csv, speed.csv, stability.csv, speed_vs_error.png and
-    conditioning_xy.png into ``outdir`` (created). Returns the JSON's content."""
+    """Run everything and write bench.json, accuracy.csv, speed.csv, stability.csv, hard_lights.{csv,md,png},
+    speed_vs_error.png and conditioning_xy.png into ``outdir`` (created). Returns the JSON's content."""
     os.makedirs(outdir, exist_ok=True)
     t0 = time.perf_counter()
     command = "relight bench" + (" --quick" if quick else "") + f" -o {outdir}"
@@ -67,6 +86,9 @@ def run(outdir: str, quick: bool = False, log=print) -> dict:
     spd = speed.run(accuracy.variants(), quick, log)
     log("stability")
     stab = stability.run(quick, log)
+    log("hard lights")
+    hard = hard_lights.run(quick, log)
+    hard_lights.write(hard, outdir, command)
     points = chart_points(acc, spd)
     chart_path = os.path.join(outdir, "speed_vs_error.png")
     fronts = chart.speed_vs_error(
@@ -83,6 +105,7 @@ def run(outdir: str, quick: bool = False, log=print) -> dict:
         accuracy=acc,
         speed=spd,
         stability=stab,
+        hard_lights=hard,
         chart=dict(points=points, pareto_front=front),  # per mode
         seconds=time.perf_counter() - t0,
     )
@@ -96,6 +119,7 @@ def run(outdir: str, quick: bool = False, log=print) -> dict:
         log(f"Pareto front ({accuracy.MODE_TITLES[mode]}): {', '.join(methods)}")
     log(
         f"wrote {outdir}/bench.json, accuracy.csv, speed.csv, side_by_side.csv, stability.csv, "
-        f"speed_vs_error.png, conditioning_xy.png in {result['seconds']:.1f} s"
+        f"hard_lights.csv, hard_lights.md, hard_lights.png, speed_vs_error.png, conditioning_xy.png in "
+        f"{result['seconds']:.1f} s"
     )
     return result

@@ -21,10 +21,11 @@ GROSS = 20.0
 PAIR = ("A", "FL11")  # the global pair of the pixel-value conditions (named: every method can plan it)
 
 ENGINE = {
-    "near-monochromatic light": "plans as usual; a near-singular old light's divisor is regularised (bilinear: "
-    "IllConditionedWarning as a plan warning); classical refuses a light with a zero channel",
+    "near-monochromatic light": "the one light check (relight/colorimetry/guard.py): a near-singular old light's "
+    "divisor is regularised (bilinear: a plan warning), the spectral fits are Tikhonov-regularised, Mallett's basis "
+    "and CATs with a non-positive or tiny cone response are refused, a grey gain over 100 is warned, over 1e4 refused",
     "near-singular divisor (light map)": "per pixel: conditioning < 1e-3 -> Tikhonov-regularised quotient (bounded), "
-    "mask available; classical divides by the channel (a zero channel gives inf)",
+    "mask available; classical refuses a map with a pixel conditioned below 1e-3 (it has no regularised form)",
     "near-singular divisor (global RGB light)": "the constant divisor's matrix is regularised below threshold "
     "and the plan carries the warning",
     "near-black pixels (1e-30)": "linear: exact scaling; denormals kept (no flush-to-zero)",
@@ -139,19 +140,24 @@ def singular_divisors(refl, ws, n: int) -> list[dict]:
         # per pixel: the old light map holds every in-locus chromaticity, the new one is D65 white
         old = np.ascontiguousarray(rgb[:, None, :].repeat(len(albedo), 1).astype(np.float32))
         pixels = (old * albedo[None].astype(np.float32)).astype(np.float32)
-        p = _plan(method, old, np.ones_like(old))
-        with np.errstate(all="ignore"):
-            out = p.apply(pixels)
-        bad = _blown(out, max(1.0, float(np.abs(pixels).max())))
-        rows.append(
-            dict(
-                condition="near-singular divisor (light map)",
-                case=f"{len(rgb)} chromaticities in the locus, Y=1",
-                method=method,
-                failure_rate=_rate(bad),
-                refused=0,
+        case = f"{len(rgb)} chromaticities in the locus, Y=1"
+        try:
+            p = _plan(method, old, np.ones_like(old))
+        except ValueError:  # classical refuses a map it would divide a near-zero channel by (the guard)
+            rows.append(dict(condition="near-singular divisor (light map)", case=case, method=method, refused=1))
+        else:
+            with np.errstate(all="ignore"):
+                out = p.apply(pixels)
+            bad = _blown(out, max(1.0, float(np.abs(pixels).max())))
+            rows.append(
+                dict(
+                    condition="near-singular divisor (light map)",
+                    case=case,
+                    method=method,
+                    failure_rate=_rate(bad),
+                    refused=0,
+                )
             )
-        )
         # global: each chromaticity as an RGB old light
         fails, refused, regularised = [], 0, 0
         for c in rgb[:: max(1, len(rgb) // 400)]:

@@ -322,6 +322,12 @@ def _bench(sub) -> None:
     )
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for bench.json, *.csv, *.png")
     p.add_argument("--quick", action="store_true", help="small image, five lights, two sets (under a minute)")
+    p.add_argument(
+        "--stability-only",
+        action="store_true",
+        help="only the stability study and the hard-light study (method x light class x working space: refused, "
+        "warned, gain > 100, white not mapped, identity, round trip), a couple of minutes",
+    )
     p.set_defaults(run=cmd_bench)
 
 

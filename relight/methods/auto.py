@@ -290,14 +290,14 @@ def bounded(source, target, ctx: Context, pool: Sequence[Method]) -> tuple[list[
     for method in pool:
         try:
             gains[method.name] = guard.grey_gain(method.plan(source, target, eval_ctx), source, target, ctx.space)
-        except ValueError as exc:  # refused by its own conditioning test, or a fit that cannot be made
-            dropped.append(f"{method.name} cannot plan ({str(exc).split(':')[0]})")
+        except ValueError:  # refused by its own conditioning test, or a fit that cannot be made
+            dropped.append(f"{method.name} cannot plan these lights")
     kept = [m for m in pool if gains.get(m.name, np.inf) <= guard.GAIN_LIMIT]
     dropped += [f"{n} amplifies a grey {g:.3g}x" for n, g in gains.items() if g > guard.GAIN_LIMIT]
     if not kept and gains:
         least = min(gains, key=gains.get)
         kept = [m for m in pool if m.name == least]
-        dropped.append(f"none within a grey gain of {guard.GAIN_LIMIT:g}: the least, {least}, kept")
+        dropped.append(f"none within a grey gain of {guard.GAIN_LIMIT:g}, so the least, {least}, was kept")
     if not kept:
         raise guard.UnstableRelight(
             f"auto: no candidate can relight from {guard.label(source)} to {guard.label(target)} "
@@ -336,7 +336,7 @@ def decide(source, target, ctx: Context, candidates: Sequence[Method]) -> tuple[
 
     def _ranked(pool) -> tuple[str, str]:
         if len(pool) == 1:
-            return pool[0].name, "the only candidate that plans a bounded relight"
+            return pool[0].name, "the only candidate left"
         if spectral_mode:
             name, why = choose(expected_errors(source, target, ctx, pool), tolerance)
             return name, f"{why}, over the 238 measured training reflectances (fits cross-validated)"
