@@ -216,8 +216,8 @@ def test_a_light_check_of_rgb_lights_imports_no_colour_science():
     import sys
 
     code = (
-        "import sys\nfrom relight.colorimetry import guard\nfrom relight.spaces import working_space\n"
-        "ws = working_space('lin_rec709')\nfrom relight.illuminants import resolve\n"
+        "import sys\nfrom relight.colorimetry import guard\nfrom relight.colorimetry.spaces import working_space\n"
+        "ws = working_space('lin_rec709')\nfrom relight.colorimetry.illuminants import resolve\n"
         "print(guard.check_light(resolve((0.2, -0.05, 0.1), ws), ws, 'CIE 1931 2 Degree Standard Observer', 'from'))\n"
         "print('colour' in sys.modules)"
     )
