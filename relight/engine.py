@@ -114,11 +114,13 @@ def plan_relight(
     shape=None,
     method_options=None,
     negative="keep",
+    chart=None,
 ) -> RelightPlan:
     """Resolve everything a relight needs, once: the space, the lights, the method's matrix or kernel.
 
     ``shape`` (height, width) resamples image-map illuminants to the image; ``method_options`` is a
-    dict passed to the method (see docs/methods.md).
+    dict passed to the method (see docs/methods.md); ``chart`` the plate's measured chart
+    (:class:`relight.methods.chart.Chart`), for chart-fit.
     """
     from .coefficients import Coefficients
     from .coefficients import coefficients as load_coefficients
@@ -139,7 +141,7 @@ def plan_relight(
     if alpha is not None or blend is not None:
         k = k if isinstance(k, Coefficients) else coefficients_for(Context(ws, cmfs=cmfs))
         k = k.with_transfer(alpha) if alpha is not None else k.blend(blend)
-    ctx = Context(ws, coefficients=k, threshold=threshold, cmfs=cmfs, options=dict(method_options or {}))
+    ctx = Context(ws, coefficients=k, threshold=threshold, cmfs=cmfs, options=dict(method_options or {}), chart=chart)
     plan = method_obj.plan(src, dst, ctx)
 
     if negative not in NEGATIVE_POLICIES:
@@ -174,6 +176,7 @@ def plan_request(request: RelightRequest, *, input_space=None, shape=None, confi
         config=config if config is not None else request.config,
         shape=shape,
         negative=getattr(request, "negative", "keep"),
+        chart=getattr(request, "chart", None),
         **options,
     )
 
@@ -192,7 +195,8 @@ def relight(pixels, source, target, *, space="lin_rec709", method="bilinear", ou
     ``pixels`` are in the working space ``space`` unless ``input_space=`` names another colour space
     of the config. Illuminants take every form of :func:`relight.illuminants.resolve`. Other options:
     ``method`` (see :func:`relight.methods`), ``coefficients`` (a preset name or ``Coefficients``),
-    ``alpha``/``blend`` (bilinear control), ``config``, ``cmfs``, ``threshold``, ``method_options``.
+    ``alpha``/``blend`` (bilinear control), ``config``, ``cmfs``, ``threshold``, ``method_options``, ``chart``
+    (the plate's chart, for chart-fit).
     """
     fields = {name: options.pop(name) for name in REQUEST_OPTIONS if name in options}
     request = RelightRequest(source, target, space=space, method=method, **fields)
@@ -202,7 +206,7 @@ def relight(pixels, source, target, *, space="lin_rec709", method="bilinear", ou
 
 
 #: The options of :func:`relight` that belong to the request; the rest go to the engine (cmfs, threshold...).
-REQUEST_OPTIONS = ("input_space", "coefficients", "alpha", "blend", "config", "negative")
+REQUEST_OPTIONS = ("input_space", "coefficients", "alpha", "blend", "config", "negative", "chart")
 
 #: Negative channels (⊗ and ⊘ can give them from non-negative inputs; see docs/validation.md), by
 #: NEGATIVE_POLICIES: ``keep`` them (the default: outputs are the operators' own), ``clamp`` them to 0, or

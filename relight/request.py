@@ -41,7 +41,9 @@ class RelightRequest:
     For files: ``layers`` (relight exactly the layers these glob patterns match) and ``skip_layers``
     (treat those as data) override the layer policy (:mod:`relight.layers`); ``allow_loss`` names the
     losses an output may have (:data:`relight.outputs.LOSS_KINDS`), each refused otherwise. ``negative``:
-    keep, clamp or soft-clip the relit pixels' negative channels (:data:`NEGATIVE_POLICIES`).
+    keep, clamp or soft-clip the relit pixels' negative channels (:data:`NEGATIVE_POLICIES`). ``chart``: the
+    plate's chart as measured (:class:`relight.methods.chart.Chart`, or its 24x3 patches), which chart-fit
+    needs and the other methods ignore.
     """
 
     source: object
@@ -57,6 +59,7 @@ class RelightRequest:
     skip_layers: tuple[str, ...] = ()
     allow_loss: tuple[str, ...] = ()
     negative: str = "keep"
+    chart: object = None
 
     def checked(self, *, files: bool = True) -> RelightRequest:
         """This request with its method's canonical name, or a :class:`UsageError` naming the bad field.
@@ -97,6 +100,7 @@ class RelightRequest:
         if method != "bilinear" and (self.coefficients is not None or alpha is not None or self.blend is not None):
             raise UsageError("coefficients, alpha and blend control the bilinear method only")
         check_lights(self.source, self.target, space, method)
+        chart = _chart(self.chart, method)
         return dataclasses.replace(
             self,
             method=method,
@@ -105,7 +109,21 @@ class RelightRequest:
             skip_layers=parse_patterns(self.skip_layers),
             allow_loss=parse_allow_loss(self.allow_loss),
             negative=_negative_policy(self.negative),
+            chart=chart,
         )
+
+
+def _chart(chart, method: str):
+    """The request's chart as a :class:`relight.methods.chart.Chart` (or None), or a :class:`UsageError`: a
+    malformed chart, or a method that needs a chart without one."""
+    from .methods import get as get_method
+    from .methods.chart import NEEDS_CHART, Chart
+
+    if chart is not None and not isinstance(chart, Chart):
+        chart = Chart(chart)
+    if chart is None and get_method(method).needs == "chart":
+        raise UsageError(f"{method} {NEEDS_CHART}")
+    return chart
 
 
 #: What a relight may do with negative channels of its output (see :func:`relight.engine.limit_negatives`).

@@ -49,9 +49,18 @@ def test_chromatic_adaptation_matches_colour_science(image, method):
 
 
 def test_same_light_is_the_identity_for_every_method(image):
+    from relight.illuminants import resolve
+    from relight.methods.chart import DEFAULT_REFERENCE, Chart, synthetic_chart
+
     for m in relight.methods():
-        light = "FL11" if m.needs == "SPDs" else SKY  # spectral methods need a light with an SPD
-        out = relight.relight(image, light, light, method=m.name)
+        light = "FL11" if m.needs in ("SPDs", "chart") else SKY  # spectral methods need a light with an SPD
+        kw = {}
+        if m.needs == "chart":  # a plate's chart of the reference's own surfaces, under that light
+            ws = relight.working_space("lin_rec709")
+            lit = resolve(light, ws)
+            cmfs = "CIE 1931 2 Degree Standard Observer"
+            kw["chart"] = Chart(synthetic_chart(lit, ws, cmfs, surfaces=DEFAULT_REFERENCE))
+        out = relight.relight(image, light, light, method=m.name, **kw)
         np.testing.assert_allclose(out, image, rtol=1e-5, atol=1e-5, err_msg=m.name)
 
 
@@ -109,5 +118,5 @@ def test_methods_registry_says_what_each_needs():
     listed = relight.methods()
     names = [m.name for m in listed]
     assert names[:2] == ["classical", "bilinear"] and "cat:cat16" in names
-    assert all(m.needs in ("RGB", "SPDs") and m.summary for m in listed)
+    assert all(m.needs in ("RGB", "SPDs", "chart") and m.summary for m in listed)
     assert relight.methods is not None and relight.get_method("CAT16").name == "cat:cat16"

@@ -16,6 +16,12 @@ Modes:
 - *rgb* ("RGB only"): the lights are given as their r,g,b triples alone (``--from 0.4,0.9,1.0``), the
   paper's case; the methods that need SPDs cannot run, and ``auto`` decides from the RGB.
 
+The chart fits (``chart-fit``, ``chart-fit:rootpoly``) run in both modes with a chart in the plate: a
+ColorChecker of :data:`CHART_SURFACES` under the old light, with :data:`CHART_NOISE` relative noise
+(:func:`relight.methods.chart.synthetic_chart`), compared with the method's default reference (BabelColor's
+average), as a real chart never is its reference. Both are training sets; the evaluation reflectances are
+what is scored, never the chart. In the RGB-only mode the new light has no SPD, so the reference is adapted.
+
 Errors: CIEDE2000 with CIELAB relative to the target light's white (its RGB, luminance 1); mean, p95 and
 max over all (reflectance, light) samples, and the same per evaluation set and per family of the target
 light; share of non-finite results and of blown-up ones (a channel above :data:`BLOWN_UP`; true colours
@@ -35,6 +41,8 @@ BLOWN_UP = 10.0
 #: :data:`SLOW_STRIDE`-th pair of each task only (the row's ``pairs`` says how many), and not in quick runs.
 SLOW = ("spectral-fit:de2000",)
 SLOW_STRIDE = 10
+#: The chart in the plate for the chart fits: its reflectances and its relative noise (seeded).
+CHART_SURFACES, CHART_NOISE, CHART_SEED = "ColorChecker N Ohta", 0.005, 2004
 MODES = ("spectral", "rgb")
 MODE_TITLES = {"spectral": "SPDs of both lights known", "rgb": "RGB triples only"}
 
@@ -55,11 +63,23 @@ def variants() -> list[dict]:
     return out
 
 
-def predict(variant: dict, source, target, colours: np.ndarray, ws) -> tuple[np.ndarray, str]:
-    """(prediction (N, 3), plan description) of a variant for colours under ``source``."""
+def plate_chart(light, ws):
+    """The chart a plate lit by ``light`` shows, for the chart fits (None for a light without SPD)."""
+    from relight.methods.chart import Chart, synthetic_chart
+
+    if light.sd is None:
+        return None
+    return Chart(synthetic_chart(light, ws, data.CMFS, surfaces=CHART_SURFACES, noise=CHART_NOISE, seed=CHART_SEED))
+
+
+def predict(variant: dict, source, target, colours: np.ndarray, ws, chart=None) -> tuple[np.ndarray, str]:
+    """(prediction (N, 3), plan description) of a variant for colours under ``source`` (``chart``: the
+    plate's, for the chart fits)."""
     from relight.methods import Context, get
 
-    ctx = Context(ws, coefficients=variant.get("coefficients"), cmfs=data.CMFS, options={"kernel": "numpy"})
+    ctx = Context(
+        ws, coefficients=variant.get("coefficients"), cmfs=data.CMFS, options={"kernel": "numpy"}, chart=chart
+    )
     plan = get(variant["method"]).plan(source, target, ctx)
     if plan.matrix is not None:
         return colours @ plan.matrix.T, plan.description
@@ -112,8 +132,9 @@ def _task(v: dict, mode: str, pairs, lights, truths, set_labels, ws, choices: co
     preds, truth, whites, families, per_pair, refused = [], [], [], [], {}, 0
     for s, t in pairs:
         src, dst = (lights[s], lights[t]) if mode == "spectral" else (rgb_only(lights[s]), rgb_only(lights[t]))
+        chart = plate_chart(lights[s], ws) if v["needs"] == "chart" else None  # the plate has its true light
         try:
-            pred, desc = predict(v, src, dst, truths[s], ws)
+            pred, desc = predict(v, src, dst, truths[s], ws, chart)
         except ValueError:
             refused += 1
             continue
@@ -155,7 +176,7 @@ def run(quick: bool = False, log=print) -> dict:
     rows, choices = [], {}
     for v in variants():
         for mode in MODES:
-            if mode == "rgb" and v["needs"] != "RGB":
+            if mode == "rgb" and v["needs"] == "SPDs":
                 continue
             for task, pairs in tasks.items():
                 if v["label"] in SLOW:

@@ -78,6 +78,10 @@ def run(variants: list[dict], quick: bool = False, log=print) -> dict:
         opts = dict(space=data.SPACE, method=v["method"], cmfs=data.CMFS)
         if v.get("coefficients") is not None:
             opts["coefficients"] = v["coefficients"]
+        if v.get("needs") == "chart":  # the plate's chart under the old light (relight.bench.accuracy)
+            from .accuracy import plate_chart
+
+            opts["chart"] = plate_chart(resolve(src, ws, cmfs=data.CMFS), ws)
 
         def plan(opts=opts):
             _clear_pair_caches()

@@ -283,7 +283,8 @@ def run(quick: bool = False, log=print) -> dict:
     refl = data.evaluation_reflectances(quick)
     from .accuracy import SLOW
 
-    methods = [m.name for m in relight.methods() if not (quick and m.name in SLOW)]  # quick: no slow fits
+    # quick: no slow fits; the chart fits are fitted on the plate's chart, which these conditions do not have
+    methods = [m.name for m in relight.methods() if not (quick and m.name in SLOW) and m.needs != "chart"]
     rows = (
         monochromatic(methods, refl, ws)
         + singular_divisors(refl, ws, 40 if quick else 120)

@@ -8,15 +8,16 @@ Names match regardless of case and punctuation (``CAT16`` = ``cat:cat16``).
 The list is written out here, in order: each family module (:mod:`~relight.methods.classical`,
 :mod:`~relight.methods.bilinear`, :mod:`~relight.methods.learned_bilinear`, :mod:`~relight.methods.cat`,
 :mod:`~relight.methods.learned`, :mod:`~relight.methods.spectral`, :mod:`~relight.methods.rootpoly`,
-:mod:`~relight.methods.auto`) defines its :class:`Method` objects and imports only its siblings and the
-core (:mod:`~relight.methods.training` holds the protocol's training spectra; the learned methods' fits
-also read :mod:`relight.spaces`); none registers itself, and none imports this module.
+:mod:`~relight.methods.auto`, :mod:`~relight.methods.chart`) defines its :class:`Method` objects and
+imports only its siblings and the core (:mod:`~relight.methods.training` holds the protocol's training
+spectra; the learned methods' fits also read :mod:`relight.spaces`); none registers itself, and none
+imports this module.
 """
 
 from __future__ import annotations
 
 from ..coefficients import canonical_key
-from . import auto, bilinear, cat, classical, learned, learned_bilinear, rootpoly, spectral
+from . import auto, bilinear, cat, chart, classical, learned, learned_bilinear, rootpoly, spectral
 from .base import CACHE_SIZE, LRU, Context, Method, Plan, fmt
 from .bilinear import coefficients_for
 
@@ -34,8 +35,9 @@ _BEFORE_AUTO: tuple[Method, ...] = (
     spectral.SPECTRAL_FIT_DE2000,
     rootpoly.ROOTPOLY,
 )
-#: Every method, in the order :func:`methods` lists them; ``auto`` chooses among the ones before it.
-ALL: tuple[Method, ...] = (*_BEFORE_AUTO, auto.make_method(_BEFORE_AUTO))
+#: Every method, in the order :func:`methods` lists them; ``auto`` chooses among the ones before it. The
+#: chart fits come last: they need the plate's chart (the request's ``chart``), which auto never has.
+ALL: tuple[Method, ...] = (*_BEFORE_AUTO, auto.make_method(_BEFORE_AUTO), *chart.METHODS)
 
 #: Canonical name -> method.
 METHODS: dict[str, Method] = {canonical_key(m.name): m for m in ALL}

@@ -37,6 +37,7 @@ class Context:
     threshold: float = 1e-3  # conditioning below which ⊘ is regularised
     cmfs: str = "CIE 1931 2 Degree Standard Observer"
     options: dict = field(default_factory=dict)
+    chart: object = None  # the plate's measured chart (relight.methods.chart.Chart), for chart-fit
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,7 +53,7 @@ class Plan:
 @dataclass(frozen=True)
 class Method:
     name: str
-    needs: str  # "RGB" or "SPDs"
+    needs: str  # "RGB", "SPDs" or "chart" (the plate's measured chart, Context.chart)
     summary: str
     plan: Callable  # (source: Illuminant, target: Illuminant, ctx: Context) -> Plan
 

@@ -21,7 +21,8 @@ from ..request import RelightRequest
 _NAME_OK = re.compile(r"^[A-Za-z0-9_.][A-Za-z0-9_.\-]*$")
 PRESET_KEYS = {"from", "to", "space", "method", "coefficients", "alpha", "blend", "name"}
 MATRIX_METHODS = (
-    "classical, bilinear, bilinear:learned, cat:*, spectral:mallett2019, spectral-fit, spectral-fit:de2000 or auto"
+    "classical, bilinear, bilinear:learned, cat:*, spectral:mallett2019, spectral-fit, spectral-fit:de2000, "
+    "chart-fit or auto"
 )
 
 
