@@ -14,6 +14,7 @@ from __future__ import annotations
 
 __all__ = [
     "InputError",
+    "LightNotMeasured",
     "LimitExceeded",
     "LossRefused",
     "NotExportable",
@@ -75,6 +76,11 @@ class UnsupportedInput(InputError):
     """A readable file relight does not relight (no colour channels, deep data, an unknown colour space)."""
 
     kind = "unsupported-image"
+
+
+class LightNotMeasured(InputError):
+    """The plate gives no light by the way asked: no ColorChecker found, a region outside the data window
+    or of non-finite pixels, nothing usable to estimate from. Never a guess in its place. Exit code 1."""
 
 
 class LossRefused(RelightError):
