@@ -62,6 +62,8 @@ def cmd_apply(args) -> int:
     a file that fails is exit 1 (one file: its error; a batch: one line per frame, then the summary).
     """
     from .. import batch, frames
+    from ..light import is_plate_light
+    from .light import light_for_apply
 
     if args.jobs < 0:
         raise UsageError(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
@@ -69,6 +71,8 @@ def cmd_apply(args) -> int:
         raise UsageError("--overwrite and --skip-existing exclude each other")
     if args.no_fsync:  # relight.commit.durable(); in the environment, so that pool workers inherit it
         os.environ["RELIGHT_NO_FSYNC"] = "1"
+    if is_plate_light(args.source):  # --from chart, region:..., estimate: measured on the first input
+        args.source = light_for_apply(args)
     request = request_of(args)
     planner = batch.Planner(request)
     manifest, done, ours = None, [], set()

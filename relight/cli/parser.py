@@ -13,6 +13,7 @@ from .argtypes import Parser, rgb_triple
 from .bench import cmd_bench
 from .example import cmd_example
 from .files import cmd_apply, cmd_info
+from .light import cmd_light
 from .listings import cmd_coefficients, cmd_illuminants, cmd_methods
 from .ocio import cmd_export, cmd_shots, cmd_spaces
 from .scenes import cmd_radiosity, cmd_render
@@ -76,7 +77,13 @@ def _apply(sub) -> None:
         help="output file; with several inputs a folder (ending in /) or an output frame pattern",
     )
     p.add_argument("--frames", help="frames of an input pattern: 1001-1100, 1001-1100x2, 1,5,7-9")
-    p.add_argument("--from", dest="source", required=True, help="old illuminant: r,g,b, a name, 3200K, SPD CSV, map")
+    p.add_argument(
+        "--from",
+        dest="source",
+        required=True,
+        help="old illuminant: r,g,b, a name, 3200K, SPD CSV, map; or measured on the first input: chart, "
+        "region:X,Y,W,H, estimate[:METHOD] (see `relight light`)",
+    )
     p.add_argument("--to", dest="target", required=True, help="new illuminant, same forms as --from")
     p.add_argument("--space", default="lin_rec709", help="working space (default lin_rec709)")
     p.add_argument("--input-space", help="the file's colour space (default: from its metadata)")
@@ -129,6 +136,37 @@ def _apply(sub) -> None:
 def _layer_options(p) -> None:
     p.add_argument("--layers", action="append", metavar="PATTERNS", help=LAYERS_HELP)
     p.add_argument("--skip-layers", action="append", metavar="PATTERNS", help=SKIP_LAYERS_HELP)
+
+
+def _light(sub) -> None:
+    p = sub.add_parser(
+        "light",
+        help="measure the light of a plate: from a ColorChecker, a neutral region or the image itself",
+        description="Prints the light of IMAGE in the working space (r,g,b with Y = 1, xy, CCT, Duv): from a "
+        "ColorChecker Classic found in it (OpenCV mcc), from a neutral region, or estimated from the image "
+        "(grey-world, shades-of-grey, grey-edge, white-patch, bright-pixels). `relight apply --from chart` "
+        "(region:X,Y,W,H, estimate[:METHOD]) relights with it. See docs/light.md.",
+        epilog="exit status: 0 ok, 1 no chart found, a region outside the image or of non-finite pixels, an "
+        "unreadable file; 2 a usage error",
+    )
+    p.add_argument("input", help="image file (EXR, HDR, TIFF, PNG, JPEG)")
+    how = p.add_mutually_exclusive_group(required=True)
+    how.add_argument("--chart", action="store_true", help="find a ColorChecker Classic and read its neutral row")
+    how.add_argument("--region", metavar="X,Y,W,H", help="a neutral region, in pixels of the data window")
+    how.add_argument(
+        "--estimate",
+        nargs="?",
+        const="",
+        metavar="METHOD",
+        help="estimate from the image: grey-world, shades-of-grey, grey-edge (default), white-patch, bright-pixels",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object (rgb, xy, cct, duv, source, details)")
+    p.add_argument("--sheet", metavar="PNG", help="also draw the plate with the chart or region outlined")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --sheet")
+    p.add_argument("--space", default="lin_rec709", help="working space of the light (default lin_rec709)")
+    p.add_argument("--input-space", help="the file's colour space (default: from its metadata)")
+    p.add_argument("--config", help=CONFIG_HELP)
+    p.set_defaults(run=cmd_light)
 
 
 def _info_and_listings(sub) -> None:
@@ -340,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for add in (_coefficients, _apply, _info_and_listings, _example, _ocio, _scenes, _bench, _serve):
+    for add in (_coefficients, _apply, _light, _info_and_listings, _example, _ocio, _scenes, _bench, _serve):
         add(sub)
     for name, command in sub.choices.items():  # --debug before or after the subcommand
         if name != "serve":  # its arguments are the service's own

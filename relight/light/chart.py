@@ -53,7 +53,7 @@ UNEVEN_LUMINANCE, UNEVEN_DEG = 0.08, 1.5
 MAX_MEAN_DE00 = 15.0
 
 
-def _encoded(pixels: np.ndarray, gain: float) -> np.ndarray:
+def encoded_copy(pixels: np.ndarray, gain: float) -> np.ndarray:
     """8-bit BGR sRGB-encoded copy of linear RGB pixels times ``gain``."""
     import cv2
 
@@ -87,7 +87,7 @@ def detect(pixels: np.ndarray):
     for factor in EXPOSURES:
         detector = cv2.mcc.CCheckerDetector_create()
         detector.setColorChartType(cv2.mcc.MCC24)
-        if not detector.process(_encoded(small, base * factor), 1):
+        if not detector.process(encoded_copy(small, base * factor), 1):
             continue
         checker = detector.getBestColorChecker()
         quads = np.asarray(checker.getColorCharts(), dtype=np.float64).reshape(-1, 4, 2)

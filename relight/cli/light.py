@@ -1,0 +1,179 @@
+"""``relight light IMAGE``: the light of a plate (a chart, a region, an estimate); and ``apply --from chart``.
+
+The image is read with relight's reader (:func:`relight.io.read_image`; its first part, its first R, G, B
+layer), its colour space found as ``relight apply`` finds it (``--input-space``, else the metadata, else
+the format's default) and converted into the working space; :func:`relight.light.measure` does the rest.
+For ``relight apply --from chart|region:...|estimate[:METHOD]`` the light is measured once, on the first
+input (the first frame of a sequence), and that light relights every input: a sequence shot under one
+light gets one light, and a frame where the chart is hidden does not fail.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+from ..errors import OutputExists, UnsupportedInput, UsageError, WriteError, safe_text
+
+
+def how_of(args) -> str:
+    """The ``how`` of :func:`relight.light.measure` from ``--chart``, ``--region`` or ``--estimate``."""
+    if args.region is not None:
+        return f"region:{args.region}"
+    if args.estimate is not None:
+        return "estimate" + (f":{args.estimate}" if args.estimate else "")
+    return "chart"
+
+
+def read_plate(path, *, space: str = "lin_rec709", input_space: str | None = None, config=None):
+    """The first part's colour (H, W, 3) float32 in the working space, the WorkingSpace, and how the
+    file's colour space was found."""
+    import numpy as np
+
+    from ..io import read_image
+    from ..metadata import FileSpace, colour_channel_groups
+    from ..pipeline import input_space as space_of
+    from ..spaces import is_scene_linear, load_config, working_space
+
+    cfg = load_config(config)
+    ws = working_space(space, config=cfg)
+    image = read_image(path)
+    part = next(p for p in image.parts if colour_channel_groups(p.spec))
+    _, channels = colour_channel_groups(part.spec)[0]
+    pixels = np.ascontiguousarray(part.pixels[..., channels], dtype=np.float32)
+    source, reason = space_of(part.spec, image.format_name, input_space)
+    if isinstance(source, FileSpace):
+        matrix = ws.xyz_to_rgb @ source.rgb_to_xyz()
+    else:
+        cs = cfg.getColorSpace(str(source))
+        if cs is None:
+            raise UnsupportedInput(
+                f"{path}: colour space {source!r} ({reason}) is unknown to the config; pass --input-space"
+            )
+        if cs.getName() == ws.name:
+            return pixels, ws, f"{source} ({reason})"
+        if not is_scene_linear(cs, cfg):  # an encoded file (sRGB PNG, ...): OCIO linearises it
+            import PyOpenColorIO as ocio
+
+            cpu = cfg.getProcessor(cs.getName(), ws.name).getDefaultCPUProcessor()
+            flat = pixels.reshape(-1, 3)
+            cpu.apply(ocio.PackedImageDesc(flat, flat.shape[0], 1, 3))
+            return pixels, ws, f"{source} ({reason})"
+        matrix = ws.xyz_to_rgb @ working_space(cs.getName(), config=cfg).rgb_to_xyz
+    with np.errstate(all="ignore"):
+        pixels = (pixels.reshape(-1, 3) @ matrix.T.astype(np.float32)).reshape(pixels.shape)
+    return pixels, ws, f"{source} ({reason})"
+
+
+def plate_light(path, how: str, *, space="lin_rec709", input_space=None, config=None):
+    """:func:`relight.light.measure` of the image file ``path``; returns (reading, pixels)."""
+    from ..light import check_how, measure
+
+    check_how(how)  # a bad form is a usage error before the file is read
+    pixels, ws, _ = read_plate(path, space=space, input_space=input_space, config=config)
+    return measure(pixels, how, space=ws, name=safe_text(path)), pixels
+
+
+def summary(path, reading, space: str) -> list[str]:
+    """The human summary of a reading: the light, its CCT, what the method found."""
+    where = {"chart": "the chart", "region": "the region"}.get(reading.source, reading.source)
+    lines = [
+        f"{safe_text(path)}: light from {where}: {reading.triple()} ({space}, Y = 1)",
+        f"  xy {reading.xy[0]:.4f},{reading.xy[1]:.4f}  CCT {reading.cct:.0f} K  Duv {reading.duv:+.4f}",
+    ]
+    d = reading.details
+    if reading.chart is not None:
+        corners = " ".join(f"{x:.0f},{y:.0f}" for x, y in reading.chart.corners)
+        lines.append(f"  chart at {corners} (top-left, top-right, bottom-right, bottom-left)")
+        lines.append(
+            f"  patches: ΔE00 mean {d['delta_e00_mean']:.2f}, max {d['delta_e00_max']:.2f} against "
+            f"{reading.chart.reference_name} under D65 (white-balanced with Bradford); neutral patches "
+            f"agree within {100 * d['neutral_spread_luminance']:.1f}% and {d['neutral_spread_deg']:.2f}°"
+        )
+    elif reading.source == "region":
+        lines.append(
+            f"  region {','.join(map(str, d['region']))}: {d['pixels']} pixels, colours within "
+            f"{d['spread_deg_p95']:.2f}° (95th percentile), level spread {100 * d['spread_luminance']:.1f}%"
+        )
+    else:
+        lines.append(f"  confidence {d['confidence']:.2f} (the estimators agree within {d['agreement_deg']:.1f}°)")
+    return lines
+
+
+def write_sheet(path: str, pixels, reading, *, overwrite: bool) -> None:
+    """The plate (sRGB, exposed as the detector saw it) with the chart or region outlined, as a PNG."""
+    import cv2
+    import numpy as np
+
+    from ..light.chart import encoded_copy, patch_quads
+    from ..light.reference import outline_mm
+
+    if not path.lower().endswith(".png"):
+        raise UsageError(f"--sheet {path!r}: the sheet is a PNG file")
+    if os.path.exists(path) and not overwrite:
+        raise OutputExists(f"{path}: exists; pass --overwrite to replace it")
+    bright = pixels.max(axis=-1)
+    bright = bright[np.isfinite(bright) & (bright > 0)]
+    img = encoded_copy(pixels, 1.0 / float(np.percentile(bright, 99)) if bright.size else 1.0)
+    width = max(1, round(max(img.shape[:2]) / 600))
+    green, red = (60, 220, 60), (40, 40, 230)
+    if reading.chart is not None:
+        cv2.polylines(img, [np.round(reading.chart.corners).astype(np.int32)], True, green, 2 * width, cv2.LINE_AA)
+        h = cv2.getPerspectiveTransform(outline_mm().astype(np.float32), reading.chart.corners.astype(np.float32))
+        for quad, flag in zip(patch_quads(h), reading.chart.flags, strict=True):
+            cv2.polylines(img, [np.round(quad).astype(np.int32)], True, red if flag else green, width, cv2.LINE_AA)
+    elif reading.source == "region":
+        x, y, w, h = reading.details["region"]
+        cv2.rectangle(img, (x, y), (x + w - 1, y + h - 1), green, 2 * width, cv2.LINE_AA)
+    text = f"{reading.source}: CCT {reading.cct:.0f} K, Duv {reading.duv:+.4f}"
+    cv2.putText(img, text, (10, 30 * width), cv2.FONT_HERSHEY_SIMPLEX, 0.6 * width, (255, 255, 255), width, cv2.LINE_AA)
+    tmp = f"{path}.tmp-{os.getpid()}.png"
+    try:
+        if not cv2.imwrite(tmp, img):
+            raise WriteError(f"{path}: the sheet could not be written")
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise WriteError(f"{path}: {exc.strerror or exc}") from None
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def cmd_light(args) -> int:
+    """Print the light of a plate (a summary, or one JSON object with --json); --sheet draws what was read."""
+    how = how_of(args)
+    if args.sheet and os.path.exists(args.sheet) and not args.overwrite:
+        raise OutputExists(f"{args.sheet}: exists; pass --overwrite to replace it")
+    reading, pixels = plate_light(args.input, how, space=args.space, input_space=args.input_space, config=args.config)
+    if args.json:
+        print(json.dumps({"image": safe_text(args.input), "space": args.space, **reading.to_json()}))
+    else:
+        print("\n".join(summary(args.input, reading, args.space)))
+    for note in reading.warnings:
+        print(f"relight: warning: {safe_text(note)}", file=sys.stderr)
+    if args.sheet:
+        write_sheet(args.sheet, pixels, reading, overwrite=args.overwrite)
+    return 0
+
+
+def light_for_apply(args):
+    """``--from chart|region:...|estimate[:METHOD]`` of ``relight apply``: the light measured on the first
+    input, as an r,g,b triple in the working space; what was measured goes to stderr."""
+    from ..frames import tasks
+    from ..light import check_how
+
+    check_how(args.source)
+    todo, is_batch = tasks(args.inputs, args.output, args.frames)
+    first = todo[0].source
+    reading, _ = plate_light(first, args.source, space=args.space, input_space=args.input_space, config=args.config)
+    also = f", used for all {len(todo)} inputs" if is_batch and len(todo) > 1 else ""
+    if not getattr(args, "quiet", False):
+        print(
+            f"relight: old light from {reading.source} of {safe_text(first)}{also}: {reading.triple()} "
+            f"(CCT {reading.cct:.0f} K, Duv {reading.duv:+.4f})",
+            file=sys.stderr,
+        )
+    for note in reading.warnings:
+        print(f"relight: warning: {safe_text(note)}", file=sys.stderr)
+    return tuple(float(v) for v in reading.rgb)
