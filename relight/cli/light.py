@@ -160,10 +160,14 @@ def cmd_light(args) -> int:
 def light_for_apply(args):
     """``--from chart|region:...|estimate[:METHOD]`` of ``relight apply``: the light measured on the first
     input, as an r,g,b triple in the working space; what was measured goes to stderr."""
+    import argparse
+
     from ..frames import tasks
     from ..light import check_how
+    from .files import request_of
 
     check_how(args.source)
+    request_of(argparse.Namespace(**{**vars(args), "source": "D65"}))  # the rest of the request first
     todo, is_batch = tasks(args.inputs, args.output, args.frames)
     first = todo[0].source
     reading, _ = plate_light(first, args.source, space=args.space, input_space=args.input_space, config=args.config)

@@ -31,7 +31,8 @@ import numpy as np
 
 from ..errors import LightNotMeasured
 from .reading import ChartReading, angle_deg, reading
-from .reference import CHART_SPECTRA, NEUTRALS, PATCH_MM, outline_mm, patch_centres_mm, reference_rgb
+from .reference import CHART_SPECTRA, GAP_MM, NEUTRALS, PATCH_MM, outline_mm, patch_centres_mm, reference_rgb
+from .stats import at_maximum, plate_maximum, trimmed_mean
 
 #: The long side of the encoded copy the detector runs on: the detector's time grows with the pixels, the
 #: patches stay tens of pixels wide at this size, and the patches are read from the full-size plate.
@@ -106,6 +107,53 @@ def _homography(centres: np.ndarray) -> np.ndarray:
     return h
 
 
+def refine(pixels: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """A better homography of the flat chart, from the patches' own centroids on the full-size plate.
+
+    The detector runs on a smaller, encoded copy and its patch positions are off by a few per cent of the
+    chart; on the linear plate each patch is the connected set of pixels of its colour around its
+    predicted centre (within a tolerance from the centre's own spread, in log RGB). A patch whose set is
+    not about a patch's area (the black patch melts into the frame) is left out, and the homography is
+    fitted again through the others (RANSAC); with too few, ``h`` is kept.
+    """
+    import cv2
+
+    centres = _project(h, patch_centres_mm())
+    pitch_px = float(np.median(np.linalg.norm(np.diff(centres.reshape(4, 6, 2), axis=1), axis=-1)))
+    expected = (pitch_px * PATCH_MM / (PATCH_MM + GAP_MM)) ** 2
+    if pitch_px < 8:
+        return h
+    height, width = pixels.shape[:2]
+    reach = int(0.8 * pitch_px)
+    core = max(1, int(0.15 * pitch_px))
+    found, model = [], []
+    for (cx, cy), mm in zip(centres, patch_centres_mm(), strict=True):
+        x0, y0 = int(cx) - reach, int(cy) - reach
+        x1, y1 = int(cx) + reach + 1, int(cy) + reach + 1
+        if x0 < 0 or y0 < 0 or x1 > width or y1 > height:
+            continue
+        window = np.log(np.maximum(np.nan_to_num(pixels[y0:y1, x0:x1, :3].astype(np.float32), nan=0.0), 1e-6))
+        centre = window[reach - core : reach + core + 1, reach - core : reach + core + 1].reshape(-1, 3)
+        median = np.median(centre, axis=0)
+        tol = np.maximum(0.08, 6 * 1.4826 * np.median(np.abs(centre - median), axis=0))
+        mask = np.all(np.abs(window - median) <= tol, axis=-1).astype(np.uint8)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=4)
+        label = labels[reach, reach]
+        if label == 0:
+            continue
+        x, y, w, hh, area = stats[label]
+        touches = x == 0 or y == 0 or x + w >= mask.shape[1] or y + hh >= mask.shape[0]
+        if touches or not 0.7 * expected <= area <= 1.3 * expected:
+            continue
+        found.append(centroids[label] + (x0, y0))
+        model.append(mm)
+    if len(found) < 8:
+        return h
+    better, inliers = cv2.findHomography(np.array(model), np.array(found), cv2.RANSAC, 0.05 * pitch_px)
+    return better if better is not None and int(inliers.sum()) >= 8 else h
+
+
 def _project(h: np.ndarray, points_mm: np.ndarray) -> np.ndarray:
     p = np.c_[points_mm, np.ones(len(points_mm))] @ h.T
     return p[:, :2] / p[:, 2:]
@@ -134,8 +182,7 @@ def _patch_pixels(pixels: np.ndarray, quad: np.ndarray) -> np.ndarray:
 
 def sample(pixels: np.ndarray, quads: np.ndarray, luminance: np.ndarray) -> tuple[np.ndarray, tuple, np.ndarray]:
     """Each patch's trimmed mean (24, 3), its flag ("", "clipped", "noisy") and relative noise (24,)."""
-    finite = pixels[..., :3][np.all(np.isfinite(pixels[..., :3]), axis=-1)]
-    top = finite.max(axis=0) if finite.size else np.full(3, np.inf)
+    top = plate_maximum(pixels)
     means, flags, noise = np.full((24, 3), np.nan), [], np.full(24, np.nan)
     for i, quad in enumerate(quads):
         values = _patch_pixels(pixels, quad)
@@ -143,13 +190,10 @@ def sample(pixels: np.ndarray, quads: np.ndarray, luminance: np.ndarray) -> tupl
         if len(values) < MIN_PIXELS:
             flags.append("noisy")
             continue
-        if np.mean(np.any(values >= top * (1 - 1e-4), axis=-1)) >= CLIPPED_FRACTION:
+        if np.mean(at_maximum(values, top)) >= CLIPPED_FRACTION:
             flags.append("clipped")
             continue
-        order = np.argsort(values @ luminance)
-        cut = int(len(values) * TRIM)
-        kept = values[order[cut : len(values) - cut]]
-        mean = kept.mean(axis=0)
+        mean, kept = trimmed_mean(values, luminance, TRIM)
         level = float(mean @ luminance)
         spread = float(np.std(kept @ luminance)) / level if level > 0 else np.inf
         noise[i] = spread
@@ -199,7 +243,7 @@ def measure_chart(pixels: np.ndarray, space, *, name: str = "the image"):
     if found is None:
         raise LightNotMeasured(f"no ColorChecker found in {name} (OpenCV mcc, MCC24, at {len(EXPOSURES)} exposures)")
     centres, cost = found
-    h = _homography(centres)
+    h = refine(pixels, _homography(centres))
     luminance = space.rgb_to_xyz[1]
     patches, flags, noise = sample(pixels, patch_quads(h), luminance)
     light, used, own = neutral_light(patches, space)

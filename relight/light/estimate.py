@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import LightNotMeasured, UnknownName
 from .reading import angle_deg, reading
+from .stats import at_maximum, plate_maximum
 
 MAX_PIXELS = 1_000_000
 #: The Minkowski norm of shades of grey and grey edge, and grey edge's Gaussian scale (pixels of the
@@ -129,8 +130,7 @@ def _usable(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     step = max(1, math.ceil(math.sqrt(pixels.shape[0] * pixels.shape[1] / MAX_PIXELS)))
     small = np.asarray(pixels[::step, ::step, :3], dtype=np.float64)
     finite = np.all(np.isfinite(small), axis=-1)
-    top = np.max(np.where(finite[..., None], small, -np.inf), axis=(0, 1))
-    clipped = np.any(small >= top * (1 - 1e-4), axis=-1) & finite
+    clipped = at_maximum(small, plate_maximum(small)) & finite
     # a channel at its maximum in many pixels is a clip level; a single brightest pixel is not
     usable = finite & ~(clipped if np.mean(clipped) > 1e-4 else np.zeros_like(clipped))
     return small, usable

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import LightNotMeasured, UsageError
 from .reading import angle_deg, reading
+from .stats import at_maximum, plate_maximum, trimmed_mean
 
 TRIM = 0.05
 #: A region whose pixels' colours stray beyond this (95th percentile, degrees) is reported as not uniform.
@@ -51,16 +52,11 @@ def measure_region(pixels: np.ndarray, region, space, *, name: str = "the image"
     if bad:
         raise LightNotMeasured(f"region {text} of {name} holds {bad} non-finite pixel(s) (NaN or Inf) of {len(values)}")
     luminance = space.rgb_to_xyz[1]
-    order = np.argsort(values @ luminance)
-    cut = int(len(values) * TRIM)
-    kept = values[order[cut : len(values) - cut]]
-    mean = kept.mean(axis=0)
+    mean, kept = trimmed_mean(values, luminance, TRIM)
     level = float(mean @ luminance)
     if not level > 0:
         raise LightNotMeasured(f"region {text} of {name} is black (mean luminance {level:.3g}): no light to measure")
-    finite = pixels[..., :3]
-    top = np.nanmax(np.where(np.isfinite(finite), finite, -np.inf).reshape(-1, 3), axis=0)
-    clipped = float(np.mean(np.any(values >= top * (1 - 1e-4), axis=-1)))
+    clipped = float(np.mean(at_maximum(values, plate_maximum(pixels))))
     with np.errstate(all="ignore"):
         angles = angle_deg(kept, mean)
     angles = angles[np.isfinite(angles)]
