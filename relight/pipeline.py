@@ -206,6 +206,7 @@ class Planner:
                 config=self.config,
                 shape=shape,
                 negative=s.negative,
+                chart=getattr(s, "chart", None),  # the plate's chart, for chart-fit
             )
         except UsageError:
             raise

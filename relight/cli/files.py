@@ -27,6 +27,7 @@ def request_of(args):
         skip_layers=args.skip_layers or (),
         allow_loss=args.allow_loss or (),
         negative=args.negative,
+        chart=getattr(args, "chart", None),  # the first input's chart, for chart-fit (cli/light.py)
     ).checked()
 
 

@@ -164,10 +164,19 @@ def light_for_apply(args):
 
     from ..frames import tasks
     from ..light import check_how
+    from ..methods import get as get_method
+    from ..methods.chart import NEEDS_CHART, Chart
     from .files import request_of
 
-    check_how(args.source)
-    request_of(argparse.Namespace(**{**vars(args), "source": "D65"}))  # the rest of the request first
+    kind, _ = check_how(args.source)
+    try:
+        needs_chart = get_method(args.method).needs == "chart"  # chart-fit: fitted on this chart (issue 23)
+    except ValueError:  # an unknown method: request_of names it
+        needs_chart = False
+    if needs_chart and kind != "chart":
+        raise UsageError(f"{get_method(args.method).name} {NEEDS_CHART}")
+    rest = {"source": "D65", "method": "bilinear" if needs_chart else args.method}
+    request_of(argparse.Namespace(**{**vars(args), **rest}))  # the rest of the request first
     todo, is_batch = tasks(args.inputs, args.output, args.frames)
     first = todo[0].source
     reading, _ = plate_light(first, args.source, space=args.space, input_space=args.input_space, config=args.config)
@@ -180,4 +189,6 @@ def light_for_apply(args):
         )
     for note in reading.warnings:
         print(f"relight: warning: {safe_text(note)}", file=sys.stderr)
+    if needs_chart:
+        args.chart = Chart.of(reading)
     return tuple(float(v) for v in reading.rgb)
