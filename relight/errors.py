@@ -82,6 +82,8 @@ class LightNotMeasured(InputError):
     """The plate gives no light by the way asked: no ColorChecker found, a region outside the data window
     or of non-finite pixels, nothing usable to estimate from. Never a guess in its place. Exit code 1."""
 
+    kind = "light-not-measured"
+
 
 class LossRefused(RelightError):
     """The output would lose data (alpha dropped, values clipped, precision or range lost) and nothing

@@ -30,7 +30,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from relight.errors import RelightError
 from relight.request import RelightRequest, parse_rgb
 
-from . import jobs, page
+from . import jobs, light_api, light_jobs, page
 from .access import KeyCheck
 from .connections import ReceiveWatch, quiet_logs
 from .limits import Limits
@@ -126,6 +126,7 @@ RELIGHT_ERRORS = (
     "unsupported-image",
     "lossy-output",
     "write-failed",
+    "light-not-measured",
     "overloaded",
     "timeout",
     "service-fault",
@@ -204,8 +205,9 @@ async def relight_endpoint(
     service = _service(request)
     deadline = time.monotonic() + service.limits.timeout_s
     service.authorise(request)
-    relight = await service.request(
-        source, target, space, method, input_space, coefficients, alpha, blend, config, allow_loss
+    # from=chart|region:...|estimate[:M]: the old light is measured on the upload, in the worker (light_api.py)
+    relight, how = await light_api.checked(
+        relight_request, source, target, space, method, input_space, coefficients, alpha, blend, config, allow_loss
     )
     with service.workers.admit():
         upload = Upload(service.root)
@@ -217,13 +219,14 @@ async def relight_endpoint(
             _, ext, content_type = FORMATS[out_format]
             output = os.path.join(upload.folder, "out" + ext)
             convert = None if pixel_type == "input" else pixel_type
+            job, plate = (jobs.relight_job, ()) if how is None else (light_jobs.relight_plate_job, (how,))
             result = await service.workers.run(
-                jobs.relight_job, upload.source, output, upload.format, relight, convert, deadline=deadline
+                job, upload.source, output, upload.format, relight, convert, *plate, deadline=deadline
             )
         except BaseException:
             upload.remove()
             raise
-    headers = {"Content-Disposition": f'attachment; filename="relit{ext}"'}
+    headers = {"Content-Disposition": f'attachment; filename="relit{ext}"', **light_api.light_headers(result)}
     if result.get("warnings"):
         headers["X-Relight-Warnings"] = " | ".join(result["warnings"])[:1000].encode("ascii", "replace").decode()
     return FileResponse(output, media_type=content_type, headers=headers, background=BackgroundTask(upload.remove))
@@ -402,6 +405,7 @@ def create_app(limits: Limits | None = None, api_key: str | None = None) -> Fast
     app.add_exception_handler(Exception, bug_handler)
     app.include_router(router)
     page.install(app)  # the web page at / and its endpoints (page.py)
+    light_api.install(app)  # POST /v1/light (light_api.py)
     app.openapi = functools.partial(_openapi, app, api_key is not None)
     return app
 

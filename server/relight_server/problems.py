@@ -35,6 +35,8 @@ KINDS = {
     "unreadable-image": (422, "Unreadable image"),
     "unsupported-image": (422, "Image relight cannot relight"),
     "not-exportable": (422, "No exact OCIO transform"),
+    # relight.errors.LightNotMeasured: no chart found, a region outside the image or of non-finite pixels
+    "light-not-measured": (422, "No light measured from the image"),
     # relight.errors.LossRefused: the relit pixels do not fit the output's type (a PNG taken above 1)
     "lossy-output": (422, "The output would lose data"),
     # relight.errors.WriteError: the output is the server's own file, so what fails is writing this image
