@@ -42,7 +42,9 @@ class RelightRequest:
     For files: ``layers`` (relight exactly the layers these glob patterns match) and ``skip_layers``
     (treat those as data) override the layer policy (:mod:`relight.files.layers`); ``allow_loss`` names the
     losses an output may have (:data:`LOSS_KINDS`), each refused otherwise. ``negative``:
-    keep, clamp or soft-clip the relit pixels' negative channels (:data:`NEGATIVE_POLICIES`).
+    keep, clamp or soft-clip the relit pixels' negative channels (:data:`NEGATIVE_POLICIES`). ``chart``: the
+    plate's chart as measured (:class:`relight.methods.chart.Chart`, or its 24x3 patches), which chart-fit
+    needs and the other methods ignore.
     """
 
     source: object
@@ -59,6 +61,7 @@ class RelightRequest:
     allow_loss: tuple[str, ...] = ()
     negative: str = "keep"
     compression: str | None = None  # an EXR output's compression (--compression; relight.files.headers)
+    chart: object = None
 
     def checked(self, *, files: bool = True) -> RelightRequest:
         """This request with its method's canonical name, or a :class:`UsageError` naming the bad field.
@@ -99,6 +102,7 @@ class RelightRequest:
         if method != "bilinear" and (self.coefficients is not None or alpha is not None or self.blend is not None):
             raise UsageError("coefficients, alpha and blend control the bilinear method only")
         check_lights(self.source, self.target, space, method, files=files)
+        chart = _chart(self.chart, method)
         return dataclasses.replace(
             self,
             method=method,
@@ -107,6 +111,7 @@ class RelightRequest:
             skip_layers=parse_patterns(self.skip_layers),
             allow_loss=parse_allow_loss(self.allow_loss),
             negative=_negative_policy(self.negative),
+            chart=chart,
         )
 
 
@@ -136,6 +141,17 @@ def parse_patterns(values) -> tuple[str, ...]:
     if isinstance(values, str):
         values = [values]
     return tuple(p.strip() for v in values for p in str(v).split(",") if p.strip())
+def _chart(chart, method: str):
+    """The request's chart as a :class:`relight.methods.chart.Chart` (or None), or a :class:`UsageError`: a
+    malformed chart, or a method that needs a chart without one."""
+    from .methods import get as get_method
+    from .methods.chart import NEEDS_CHART, Chart
+
+    if chart is not None and not isinstance(chart, Chart):
+        chart = Chart(chart)
+    if chart is None and get_method(method).needs == "chart":
+        raise UsageError(f"{method} {NEEDS_CHART}")
+    return chart
 
 
 #: What a relight may do with negative channels of its output (see :func:`relight.engine.limit_negatives`).

@@ -28,6 +28,7 @@ def request_of(args):
         allow_loss=args.allow_loss or (),
         negative=args.negative,
         compression=_compression(args),
+        chart=getattr(args, "chart", None),  # the first input's chart, for chart-fit (cli/light.py)
     ).checked()
 
 
@@ -72,7 +73,9 @@ def cmd_apply(args) -> int:
     from relight.batch.executors import error_line
     from relight.batch.manifest import Manifest, remove_stale_temporaries, resume
     from relight.batch.pool import cores
+    from relight.cli.light import light_for_apply
     from relight.files.pipeline import Planner, relight_file
+    from relight.light import is_plate_light
 
     if args.jobs < 0:
         raise UsageError(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
@@ -80,6 +83,8 @@ def cmd_apply(args) -> int:
         raise UsageError("--overwrite and --skip-existing exclude each other")
     if args.no_fsync:  # relight.files.commit.durable(); in the environment, so that pool workers inherit it
         os.environ["RELIGHT_NO_FSYNC"] = "1"
+    if is_plate_light(args.source):  # --from chart, region:..., estimate: measured on the first input
+        args.source = light_for_apply(args)
     request = request_of(args)
     planner = Planner(request)
     manifest, done, ours = None, [], set()
