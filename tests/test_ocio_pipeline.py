@@ -109,17 +109,17 @@ def test_ocio_uris_are_taken_wherever_a_config_is(tmp_path, capsys):
 
 
 def test_the_service_takes_ocio_uris_and_never_a_file(tmp_path):
-    app = pytest.importorskip("relight_server.app")
+    query = pytest.importorskip("relight_server.query")
     from relight_server.problems import Problem
 
-    request = app.relight_request("D65", "A", "ACEScg", "bilinear", None, None, None, None, "ocio://cg-config-latest")
-    assert request.config == "ocio://cg-config-latest"
+    def request(config):
+        return query.defaults(source="D65", target="A", space="ACEScg", config=config).request()
+
+    assert request("ocio://cg-config-latest").config == "ocio://cg-config-latest"
     with pytest.raises(Problem):
-        app.relight_request(
-            "D65", "A", "ACEScg", "bilinear", None, None, None, None, str(small_config(tmp_path / "c.ocio"))
-        )
+        request(str(small_config(tmp_path / "c.ocio")))
     with pytest.raises(UnknownName):
-        app.relight_request("D65", "A", "ACEScg", "bilinear", None, None, None, None, "ocio://nope")
+        request("ocio://nope")
 
 
 # --- --preview-view ------------------------------------------------------------------------------------

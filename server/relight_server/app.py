@@ -12,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
-import hmac
 import os
 import shutil
 import tempfile
@@ -28,7 +27,7 @@ from starlette.background import BackgroundTask
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from relight.errors import RelightError
-from relight.request import RelightRequest, parse_rgb
+from relight.request import RelightRequest
 
 from . import jobs, page
 from .access import KeyCheck
@@ -37,35 +36,9 @@ from .limits import Limits
 from .metrics import CONTENT_TYPE as METRICS_TYPE
 from .metrics import Metrics, MetricsMiddleware
 from .problems import CLOSE_CONNECTION, PROBLEM_TYPE, SCHEMA, Problem, from_error, openapi_responses
+from .query import RequestQuery, defaults, relight_query
 from .uploads import FORMATS, IMAGE_TYPES, Upload, receive_image
 from .workers import Workers
-
-# --- the request ------------------------------------------------------------------------------------
-
-Text = Annotated[str, Query(max_length=200)]
-OptionalText = Annotated[str | None, Query(max_length=200)]
-Source = Annotated[str, Query(alias="from", max_length=200, description="old illuminant: r,g,b, name, 3200K")]
-Target = Annotated[str, Query(alias="to", max_length=200, description="new illuminant, same forms")]
-
-
-def relight_request(
-    source, target, space, method, input_space, coefficients, alpha, blend, config=None, allow_loss=None
-):
-    """The checked request of /v1/relight and /v1/ocio/export; a typed UsageError names the bad parameter."""
-    if config is not None and not config.startswith("ocio://"):  # a built-in config, never a server file
-        raise Problem("bad-parameter", "config takes an ocio:// URI of a built-in OCIO config, not a file")
-    return RelightRequest(
-        source,
-        target,
-        space=space,
-        method=method,
-        input_space=input_space,
-        coefficients=coefficients,
-        alpha=parse_rgb(alpha, "alpha") if alpha is not None else None,
-        blend=blend,
-        config=config,
-        allow_loss=allow_loss or (),
-    ).checked(files=False)
 
 
 class Service:
@@ -78,16 +51,9 @@ class Service:
         self.workers: Workers | None = None
         self.root: str | None = None
 
-    def authorise(self, request: Request) -> None:
-        if self.api_key is None:
-            return
-        scheme, _, token = request.headers.get("authorization", "").partition(" ")
-        if scheme.lower() != "bearer" or not hmac.compare_digest(token.strip().encode(), self.api_key.encode()):
-            self.metrics.reject("unauthorized")
-            raise Problem("unauthorized", "send Authorization: Bearer <key>", headers={"WWW-Authenticate": "Bearer"})
-
-    async def request(self, *params) -> RelightRequest:
-        return await asyncio.get_running_loop().run_in_executor(None, relight_request, *params)
+    async def request(self, query: RequestQuery) -> RelightRequest:
+        """The checked request (in a thread: names are looked up in colour-science and OCIO)."""
+        return await asyncio.get_running_loop().run_in_executor(None, query.request)
 
     @contextlib.asynccontextmanager
     async def lifespan(self, app):
@@ -177,36 +143,16 @@ router = APIRouter()
 )
 async def relight_endpoint(
     request: Request,
-    source: Source,
-    target: Target,
-    space: Text = "lin_rec709",
-    method: Text = "bilinear",
-    input_space: OptionalText = None,
-    coefficients: OptionalText = None,
-    alpha: OptionalText = None,
-    blend: float | None = None,
-    config: Annotated[str | None, Query(max_length=200, description="an ocio:// URI of a built-in config")] = None,
+    query: Annotated[RequestQuery, relight_query()],
     format: Annotated[Literal["exr", "input"], Query(description="exr (default), or the input's own format")] = "exr",
     pixel_type: Annotated[
         Literal["input", "half", "float"],
         Query(description="input (default: each channel as in the input), or half/float for every float channel"),
     ] = "input",
-    allow_loss: Annotated[
-        str | None,
-        Query(
-            max_length=200,
-            description="loss kinds the output may have, comma-separated, or all: alpha, channels, clip, overflow, "
-            "quantise (as relight apply --allow-loss); else such an output is refused (422 lossy-output). "
-            "What was lost is named in X-Relight-Warnings",
-        ),
-    ] = None,
 ):
     service = _service(request)
     deadline = time.monotonic() + service.limits.timeout_s
-    service.authorise(request)
-    relight = await service.request(
-        source, target, space, method, input_space, coefficients, alpha, blend, config, allow_loss
-    )
+    relight = await service.request(query)
     with service.workers.admit():
         upload = Upload(service.root)
         try:
@@ -248,22 +194,14 @@ async def relight_endpoint(
 )
 async def export_endpoint(
     request: Request,
-    source: Source,
-    target: Target,
-    space: Text = "lin_rec709",
-    method: Text = "bilinear",
-    coefficients: OptionalText = None,
-    alpha: OptionalText = None,
-    blend: float | None = None,
-    config: Annotated[str | None, Query(max_length=200, description="an ocio:// URI of a built-in config")] = None,
+    query: Annotated[RequestQuery, relight_query(exclude=("input_space", "allow_loss"))],
     name: Annotated[str | None, Query(max_length=100, pattern=r"^[A-Za-z0-9_.][A-Za-z0-9_.\-]*$")] = None,
     archive: bool = False,
     lmt: bool = False,
 ):
     service = _service(request)
     deadline = time.monotonic() + service.limits.timeout_s
-    service.authorise(request)
-    relight = await service.request(source, target, space, method, None, coefficients, alpha, blend, config)
+    relight = await service.request(query)
     with service.workers.admit():
         folder = Upload(service.root)
         try:
@@ -279,7 +217,6 @@ async def export_endpoint(
 
 @router.get("/v1/methods", summary="The relight methods", responses=openapi_responses("unauthorized"))
 async def methods_endpoint(request: Request) -> list[dict]:
-    _service(request).authorise(request)
     import relight
 
     return [{"name": m.name, "needs": m.needs, "summary": m.summary} for m in relight.methods()]
@@ -289,13 +226,11 @@ async def methods_endpoint(request: Request) -> list[dict]:
     "/v1/spaces", summary="The working spaces of the built-in OCIO config", responses=openapi_responses("unauthorized")
 )
 async def spaces_endpoint(request: Request) -> list[str]:
-    _service(request).authorise(request)
     return _spaces()
 
 
 @router.get("/v1/illuminants", summary="The illuminant names", responses=openapi_responses("unauthorized"))
 async def illuminants_endpoint(request: Request) -> list[str]:
-    _service(request).authorise(request)
     return _names()
 
 
@@ -323,7 +258,6 @@ async def healthz(request: Request) -> dict:
 )
 async def metrics_endpoint(request: Request):
     service = _service(request)
-    service.authorise(request)
     return Response(service.metrics.render(), media_type=METRICS_TYPE)
 
 
@@ -440,7 +374,7 @@ def _warm_parent() -> None:
     """Load what the request checks use (colour-science's names, OCIO's config, the method registry)."""
     _names()
     _spaces()
-    relight_request("D65", "A", "lin_rec709", "bilinear", None, None, None, None)
+    defaults(source="D65", target="A").request()
 
 
 def _version() -> str:

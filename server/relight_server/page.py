@@ -33,10 +33,11 @@ from fastapi.responses import FileResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.background import BackgroundTask
 
-from relight.request import RelightRequest, parse_rgb
+from relight.request import RelightRequest
 
 from . import preview_jobs
 from .problems import Problem, openapi_responses
+from .query import RequestQuery, relight_query
 from .uploads import Upload, receive_image
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -47,12 +48,12 @@ CSP = (
 )
 PREVIEW_DEFAULT, PREVIEW_MIN, PREVIEW_MAX = 1024, 16, 4096
 
-Text = Annotated[str, Query(max_length=200)]
-OptionalText = Annotated[str | None, Query(max_length=200)]
-Source = Annotated[str, Query(alias="from", max_length=200, description="old illuminant: r,g,b, name, 3200K")]
-Target = Annotated[str, Query(alias="to", max_length=200, description="new illuminant, same forms")]
-Method = Annotated[str, Query(max_length=200, description="a method of /v1/methods, or `original`: no relight")]
-Blend = Annotated[float | None, Query(allow_inf_nan=False)]
+#: The relight parameters of a panel (relight_server.query): those of /v1/relight but the output's.
+PANEL = {
+    "exclude": ("config", "allow_loss"),
+    "descriptions": {"method": "a method of /v1/methods, or `original`: no relight"},
+}
+Panel = Annotated[RequestQuery, relight_query(**PANEL)]
 Part = Annotated[int, Query(ge=0, le=1000, description="the part (subimage) of /v1/info")]
 Layer = Annotated[str, Query(max_length=200, description="the colour layer's prefix (`diffuse.`); empty: R, G, B")]
 Preview = Annotated[int, Query(ge=PREVIEW_MIN, le=PREVIEW_MAX, description="long edge of the preview, pixels")]
@@ -88,23 +89,15 @@ def _service(request: Request):
     return request.app.state.service
 
 
-def checked_request(source, target, space, method, input_space, coefficients, alpha, blend) -> RelightRequest | None:
+def checked_request(query: RequestQuery) -> RelightRequest | None:
     """The checked request of a panel, or None for ``method=original``; a typed UsageError names what is wrong."""
-    if method == preview_jobs.ORIGINAL:
-        if coefficients is not None or alpha is not None or blend is not None:
+    v = query.values
+    if v["method"] == preview_jobs.ORIGINAL:
+        if v["coefficients"] is not None or v["alpha"] is not None or v["blend"] is not None:
             raise Problem("bad-parameter", "coefficients, alpha and blend control the bilinear method only")
-        RelightRequest(source, target, space=space, input_space=input_space).checked(files=False)
+        query.request(method="bilinear")  # the lights and spaces, checked as a relight's
         return None
-    return RelightRequest(
-        source,
-        target,
-        space=space,
-        method=method,
-        input_space=input_space,
-        coefficients=coefficients,
-        alpha=parse_rgb(alpha, "alpha") if alpha is not None else None,
-        blend=blend,
-    ).checked(files=False)
+    return query.request()
 
 
 async def _in_thread(fn, *args):
@@ -164,7 +157,6 @@ async def page() -> FileResponse:
 @router.get("/v1/page", summary="The web page's settings", responses=openapi_responses("unauthorized"))
 async def page_settings(request: Request) -> dict:
     service = _service(request)
-    service.authorise(request)
     from relight.coefficients import PRESETS
     from relight.illuminants import CCT_RANGE_K
 
@@ -193,7 +185,6 @@ async def page_settings(request: Request) -> dict:
     responses={200: {"content": {"image/x-exr": {"schema": {"type": "string", "format": "binary"}}}}},
 )
 async def example(request: Request):
-    _service(request).authorise(request)
     from relight.example import EXAMPLE, example_file
 
     headers = {"Content-Disposition": f'attachment; filename="{EXAMPLE}"'}
@@ -213,7 +204,6 @@ async def example(request: Request):
     openapi_extra={"requestBody": _IMAGE_BODY},
 )
 async def info(request: Request) -> dict:
-    _service(request).authorise(request)
     return await _image_job(request, preview_jobs.info_job, output=None, media_type="application/json")
 
 
@@ -230,7 +220,6 @@ async def info(request: Request) -> dict:
     response_class=Response,
 )
 async def proxy(request: Request, part: Part = 0, layer: Layer = "", preview: Preview = PREVIEW_DEFAULT):
-    _service(request).authorise(request)
     return await _image_job(
         request,
         preview_jobs.proxy_job,
@@ -259,22 +248,15 @@ _PNG = {200: {"content": {"image/png": {"schema": {"type": "string", "format": "
 )
 async def preview(
     request: Request,
-    source: Source,
-    target: Target,
-    space: Text = "lin_rec709",
-    method: Method = "bilinear",
-    input_space: OptionalText = None,
-    coefficients: OptionalText = None,
-    alpha: OptionalText = None,
-    blend: Blend = None,
+    query: Panel,
     part: Part = 0,
     layer: Layer = "",
     preview: Preview = PREVIEW_DEFAULT,
     exposure: Exposure = 0.0,
     view: View = preview_jobs.PLAIN_VIEW,
 ):
-    _service(request).authorise(request)
-    relight = await _in_thread(checked_request, source, target, space, method, input_space, coefficients, alpha, blend)
+    relight = await _in_thread(checked_request, query)
+    input_space = query.values["input_space"]
     await _in_thread(_check_view, view)
     return await _image_job(
         request,
@@ -304,29 +286,25 @@ async def preview(
 )
 async def delta(
     request: Request,
-    source: Source,
-    target: Target,
-    space: Text = "lin_rec709",
-    method: Method = "bilinear",
-    coefficients: OptionalText = None,
-    alpha: OptionalText = None,
-    blend: Blend = None,
-    b_method: Method = "classical",
-    b_coefficients: OptionalText = None,
-    b_alpha: OptionalText = None,
-    b_blend: Blend = None,
-    input_space: OptionalText = None,
+    query: Panel,
+    b_query: Annotated[
+        RequestQuery,
+        relight_query(
+            only=("method", "coefficients", "alpha", "blend"),
+            prefix="b_",
+            descriptions=PANEL["descriptions"],
+            default={"method": "classical"},
+        ),
+    ],
     part: Part = 0,
     layer: Layer = "",
     preview: Preview = PREVIEW_DEFAULT,
     exposure: Exposure = 0.0,
     top: Annotated[float, Query(gt=0, le=1000, allow_inf_nan=False, description="ΔE00 shown white")] = 10.0,
 ):
-    _service(request).authorise(request)
-    a = await _in_thread(checked_request, source, target, space, method, input_space, coefficients, alpha, blend)
-    b = await _in_thread(
-        checked_request, source, target, space, b_method, input_space, b_coefficients, b_alpha, b_blend
-    )
+    a = await _in_thread(checked_request, query)
+    b = await _in_thread(checked_request, RequestQuery({**query.values, **b_query.values}))
+    input_space = query.values["input_space"]
 
     def stats(result: dict) -> dict:
         return {"X-Relight-DeltaE": f"mean={result['mean']:.6g} p95={result['p95']:.6g} max={result['max']:.6g}"}
@@ -360,19 +338,12 @@ async def delta(
 )
 async def plan(
     request: Request,
-    source: Source,
-    target: Target,
-    space: Text = "lin_rec709",
-    method: Text = "bilinear",
-    input_space: OptionalText = None,
-    coefficients: OptionalText = None,
-    alpha: OptionalText = None,
-    blend: Blend = None,
+    query: Annotated[RequestQuery, relight_query(exclude=PANEL["exclude"])],
 ) -> dict:
     service = _service(request)
     deadline = time.monotonic() + service.limits.timeout_s
-    service.authorise(request)
-    relight = await _in_thread(checked_request, source, target, space, method, input_space, coefficients, alpha, blend)
+    relight = await _in_thread(checked_request, query)
+    input_space = query.values["input_space"]
     if relight is None:
         raise Problem("bad-parameter", "method original has no plan")
     with service.workers.admit():
