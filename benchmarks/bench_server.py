@@ -217,7 +217,8 @@ def attack_methods(server: Service, n: int = 20000) -> str:
 def _drip(port: int, seconds: float, out: list) -> None:
     with socket.create_connection(("127.0.0.1", port), timeout=60) as s:
         s.sendall(
-            b"POST /v1/relight?from=D65&to=A HTTP/1.1\r\nHost: x\r\nContent-Length: 100000\r\n\r\n\x76\x2f\x31\x01"
+            b"POST /v1/relight?from=D65&to=A HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+            b"Content-Length: 100000\r\n\r\n\x76\x2f\x31\x01"
         )
         start, answer = time.monotonic(), b""
         try:
@@ -253,7 +254,7 @@ def attack_slowloris(server: Service, n: int = 2000) -> str:
     socks = []
     for _ in range(n):
         s = socket.create_connection(("127.0.0.1", server.port), timeout=10)
-        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Slow: ")
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ")
         socks.append(s)
     health = server.health_ms()
     start, open_ = time.monotonic(), set(socks)
@@ -340,7 +341,7 @@ def attack_file(server: Service, name: str, body: bytes) -> tuple[str, Peak]:
 
 def attack_early_reply(server: Service) -> str:
     with socket.create_connection(("127.0.0.1", server.port), timeout=10) as s:
-        s.sendall(b"POST /v1/relight?from=D65 HTTP/1.1\r\nHost: x\r\nContent-Length: 21474836480\r\n\r\n")
+        s.sendall(b"POST /v1/relight?from=D65 HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 21474836480\r\n\r\n")
         sent, start, chunk = 0, time.monotonic(), bytes(MIB)
         answer = b""
         try:

@@ -30,12 +30,13 @@ from relight.errors import RelightError
 from relight.request import RelightRequest
 
 from . import jobs, page
-from .access import KeyCheck
+from .access import Access, split_keys
 from .connections import ReceiveWatch, quiet_logs
+from .head import HeadAsGet
 from .limits import Limits
 from .metrics import CONTENT_TYPE as METRICS_TYPE
 from .metrics import Metrics, MetricsMiddleware
-from .problems import CLOSE_CONNECTION, PROBLEM_TYPE, SCHEMA, Problem, from_error, openapi_responses
+from .problems import CLOSE_CONNECTION, PROBLEM_TYPE, SCHEMA, Problem, from_error, http_wording, openapi_responses
 from .query import RequestQuery, defaults, relight_query
 from .uploads import FORMATS, IMAGE_TYPES, Upload, receive_image
 from .workers import Workers
@@ -171,7 +172,8 @@ async def relight_endpoint(
             raise
     headers = {"Content-Disposition": f'attachment; filename="relit{ext}"'}
     if result.get("warnings"):
-        headers["X-Relight-Warnings"] = " | ".join(result["warnings"])[:1000].encode("ascii", "replace").decode()
+        said = http_wording(" | ".join(result["warnings"]))  # the query's words, not the command line's
+        headers["X-Relight-Warnings"] = said[:1000].encode("ascii", "replace").decode()
     return FileResponse(output, media_type=content_type, headers=headers, background=BackgroundTask(upload.remove))
 
 
@@ -263,7 +265,7 @@ async def metrics_endpoint(request: Request):
 
 # --- errors -----------------------------------------------------------------------------------------
 
-_REJECTIONS = ("too-large", "overloaded", "timeout", "unsupported-format", "request-timeout")
+_REJECTIONS = ("too-large", "overloaded", "timeout", "unsupported-format", "request-timeout", "too-many-requests")
 
 
 async def problem_handler(request: Request, exc: Problem):
@@ -321,13 +323,24 @@ def create_app(limits: Limits | None = None, api_key: str | None = None) -> Fast
         summary="Relight HDR images from one illuminant to another (Granier & Damez 2004).",
         description="Errors are RFC 9457 problem documents (application/problem+json). See docs/server.md.",
         lifespan=service.lifespan,
+        # Swagger UI and ReDoc load their scripts from a CDN: off unless asked for (the schema stays)
+        docs_url="/docs" if service.limits.docs else None,
+        redoc_url="/redoc" if service.limits.docs else None,
     )
     app.state.service = service
     app.state.limits = service.limits
     # outermost last: the metrics count every request (routed, or refused by the key), the key is checked
-    # before routing and validation, and ReceiveWatch lets a job see its client go (connections.py)
+    # before routing and validation, and ReceiveWatch lets a job see its client go (connections.py) and says
+    # Connection: close on every early reply, the key's included
+    app.add_middleware(HeadAsGet)
+    app.add_middleware(
+        Access,
+        keys=split_keys(api_key),
+        allowed_hosts=service.limits.allowed_hosts,
+        key_failures=service.limits.key_failures,
+        on_reject=service.metrics.reject,
+    )
     app.add_middleware(ReceiveWatch)
-    app.add_middleware(KeyCheck, key=api_key, on_reject=service.metrics.reject)
     app.add_middleware(MetricsMiddleware, metrics=service.metrics)
     app.add_exception_handler(Problem, problem_handler)
     app.add_exception_handler(RelightError, relight_error_handler)

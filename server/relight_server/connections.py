@@ -344,9 +344,18 @@ class ReceiveWatch:
                 state["body_read"] = True
             return message
 
+        async def closing(message):
+            if message["type"] == "http.response.start" and not state["body_read"]:
+                # an early reply: the rest of the body is not read, so the connection closes; say so (h11
+                # would not: the protocol, not h11, decides to close)
+                headers = list(message.get("headers") or ())
+                if not any(k.lower() == b"connection" for k, _ in headers):
+                    message = {**message, "headers": [*headers, (b"connection", b"close")]}
+            await send(message)
+
         token = _RECEIVE.set(state)
         try:
-            await self.app(scope, tracked, send)
+            await self.app(scope, tracked, closing)
         finally:
             _RECEIVE.reset(token)
 

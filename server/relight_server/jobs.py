@@ -9,6 +9,11 @@ first request does not pay the imports and compiles.
 Before any pixel is decoded, :func:`check_header` holds the whole file to the limits, all parts and MIP
 levels together (pixels, and the memory the relight will take, :func:`working_memory`), for every format.
 
+Each job runs in a slot (:func:`in_slot`): a cancel flag and a CPU-seconds counter in memory shared with the
+server. The server raises the flag when the job's client goes away; the job stops at its next band
+(:func:`cancel_point`: between the bands of a relight, :class:`CancellableRecipe`, and of a reduced read),
+so the worker is not killed for it and serves the next job at once. It is killed only at the time limit.
+
 Jobs get paths the server chose (a private folder, random names); uploaded data never names a file.
 Every error a job raises is a :class:`relight.errors.RelightError` whose type says what went wrong
 (its ``kind`` is the problem type); messages are safe text with the private paths taken out.
@@ -21,6 +26,7 @@ import functools
 import os
 import re
 import sys
+import time
 import traceback
 
 from relight.errors import (
@@ -48,6 +54,40 @@ PLANNER_CACHE = 32
 WORKING_MEMORY = {"streamed": 0.55, "matrix": 2.5, "encoded": 10.0}
 
 _LIMITS: Limits | None = None
+#: The shared slots (multiprocessing RawArrays from the server, one entry per job running at once): cancel
+#: flags, and the CPU seconds each slot's last job took; and the slot of the job running here.
+_CANCEL = None
+_CPU = None
+_SLOT: int | None = None
+#: Rows a relight applies at once between two looks at the cancel flag, when it is not streamed.
+CANCEL_ROWS = 64
+
+
+class JobCancelled(RelightError):
+    """The job's client went away and the server asked it to stop (never shown to a client)."""
+
+    kind = "client-closed"
+
+
+def in_slot(slot: int, fn, *args):
+    """Run ``fn(*args)`` as the job of ``slot``: :func:`cancel_point` reads its flag; its CPU seconds (this
+    process's, all threads) are left in the slot for the server's fair share."""
+    global _SLOT
+    _SLOT = slot
+    start = time.process_time()
+    try:
+        cancel_point()
+        return fn(*args)
+    finally:
+        if _CPU is not None:
+            _CPU[slot] = time.process_time() - start
+        _SLOT = None
+
+
+def cancel_point() -> None:
+    """:class:`JobCancelled` if the server asked this job to stop; a no-op outside a slot."""
+    if _SLOT is not None and _CANCEL is not None and _CANCEL[_SLOT]:
+        raise JobCancelled("the client went away; the job stopped")
 _OIIO_LIMITS = ("limits:resolution", "limits:channels", "limits:imagesize_MB")
 
 
@@ -64,12 +104,16 @@ def imagesize_mb(limits: Limits) -> int:
     return max(1, limits.worker_memory_mb // 2)
 
 
-def init_worker(limits: Limits, warm: bool = True, heartbeats: str | None = None, every_s: float = 1.0) -> None:
+def init_worker(
+    limits: Limits, warm: bool = True, heartbeats: str | None = None, every_s: float = 1.0, slots=None
+) -> None:
     """The pool's initializer (after its thread and memory settings): the heartbeat (a file named by this
-    worker's pid in ``heartbeats``, touched every ``every_s``), OpenImageIO's reader policy and limits,
-    then the warm-up."""
-    global _LIMITS
+    worker's pid in ``heartbeats``, touched every ``every_s``), the shared ``slots`` (cancel flags, CPU
+    seconds), OpenImageIO's reader policy and limits, then the warm-up."""
+    global _LIMITS, _CANCEL, _CPU
     _LIMITS = limits
+    if slots is not None:
+        _CANCEL, _CPU = slots
     if heartbeats:
         import threading
 
@@ -209,7 +253,21 @@ def check_header(path: str, expected_format: str, limits: Limits) -> tuple[str, 
     if pixels > limits.max_pixels:
         where = f"{len(specs)} parts and MIP levels" if len(specs) > 1 else f"{specs[0].width}x{specs[0].height}"
         raise LimitExceeded(f"the file has {pixels} pixels ({where}); the limit is {limits.max_pixels}")
+    check_decode_budget(os.path.getsize(path), specs, limits)
     return format_name, specs
+
+
+def check_decode_budget(file_bytes: int, specs, limits: Limits) -> None:
+    """:class:`LimitExceeded` when the file would decode to more float32 pixels than its size allows
+    (:meth:`Limits.decode_budget`): a few hundred KB of compressed zeros that claim 67 MP are refused
+    from the header, not decoded for seconds."""
+    need, budget = decoded_bytes(specs), limits.decode_budget(file_bytes)
+    if need > budget:
+        raise LimitExceeded(
+            f"the file's {file_bytes} bytes would decode to {need >> 20} MiB of float32 pixels "
+            f"({need / max(1, file_bytes):.0f}x); "
+            f"the limit is {limits.max_decode_ratio:g}x its size beyond {limits.decode_free_mb:g} MiB"
+        )
 
 
 def decoded_bytes(specs) -> int:
@@ -250,12 +308,40 @@ def check_memory(path: str, format_name: str, specs, planner, limits: Limits) ->
         )
 
 
+@functools.lru_cache(maxsize=1)
+def _cancellable():
+    """The planner and recipe types of the workers: recipes that look at the cancel flag between bands."""
+    import dataclasses
+
+    from relight.pipeline import Planner, Recipe
+
+    class CancellableRecipe(Recipe):
+        """A recipe applied :data:`CANCEL_ROWS` rows at a time, with a :func:`cancel_point` before each (a
+        streamed band is one call). An image-map light (never in the service) is applied whole."""
+
+        def apply(self, pixels, channels, watch=None) -> None:
+            rows = getattr(pixels, "shape", (0,))[0]
+            if not self.any_shape or getattr(pixels, "ndim", 0) != 3 or rows <= CANCEL_ROWS:
+                cancel_point()
+                return super().apply(pixels, channels, watch)
+            for y in range(0, rows, CANCEL_ROWS):
+                cancel_point()
+                super().apply(pixels[y : y + CANCEL_ROWS], channels, watch)
+
+    class CancellablePlanner(Planner):
+        def recipe(self, *args, **kwargs):
+            recipe = super().recipe(*args, **kwargs)
+            fields = {f.name: getattr(recipe, f.name) for f in dataclasses.fields(recipe)}
+            return CancellableRecipe(**fields)
+
+    return CancellablePlanner
+
+
 @functools.lru_cache(maxsize=PLANNER_CACHE)
 def _planner(request: RelightRequest):
-    """The planner of a request: its matrices are planned once per input space and reused (an LRU)."""
-    from relight.pipeline import Planner
-
-    return Planner(request)
+    """The planner of a request: its matrices are planned once per input space and reused (an LRU); its
+    recipes stop at a band when the job is cancelled."""
+    return _cancellable()(request)
 
 
 def _convert_pixel_type(path: str, pixel_type: str) -> None:
@@ -288,7 +374,8 @@ def relight_job(src: str, dst: str, expected_format: str, request: RelightReques
     recipe = relight_file(Task(0, src, dst), planner)
     if pixel_type:
         _convert_pixel_type(dst, pixel_type)
-    return {"warnings": [*recipe.warnings, *recipe.notes] if recipe is not None else []}
+    said = [*recipe.warnings, *recipe.notes] if recipe is not None else []
+    return {"warnings": [_scrub(str(w).replace(dst, "the output"), src, dst) for w in said]}  # no private path
 
 
 # --- the OCIO export job ----------------------------------------------------------------------------
@@ -304,11 +391,17 @@ def export_job(request: RelightRequest, name: str | None, archive: bool, lmt: bo
 
     from relight import ocio
 
+    if name is not None and name.startswith("."):  # "..", ".x": hidden files, and no portable archive
+        raise UsageError(f"name {name!r}: a look's name may not start with a dot")
     export = ocio.build([ocio.Look(request, name)])
     look = export.looks[0]
     if archive:
-        ocio.write(export, folder, archive=True)
-        data, file_name = (Path(folder) / ocio.ARCHIVE_FILE).read_bytes(), ocio.ARCHIVE_FILE
+        written = ocio.write(export, folder, archive=True)
+        path = Path(folder) / ocio.ARCHIVE_FILE
+        if path not in written:  # OCIO could not archive this config: the warning says why
+            reasons = [w for w in export.warnings if ocio.ARCHIVE_FILE in w] or ["OCIO could not archive it"]
+            raise NotExportable("; ".join(reasons))
+        data, file_name = path.read_bytes(), ocio.ARCHIVE_FILE
     else:
         file_name = look.lmt_clf if lmt else look.clf
         if file_name not in export.groups:

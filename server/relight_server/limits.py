@@ -30,6 +30,19 @@ def _formats(text: str) -> tuple[str, ...]:
     return names
 
 
+def _hosts(text) -> tuple[str, ...]:
+    """Host names (no port) the Host header may carry, comma-separated; ``*``: any; empty: the default."""
+    names = text if isinstance(text, tuple) else str(text).split(",")
+    return tuple(sorted({str(n).strip().lower() for n in names if str(n).strip()}))
+
+
+def _bool(text) -> bool:
+    value = str(text).strip().lower()
+    if value not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
+        raise ValueError(f"must be 1 or 0 (true or false), got {text!r}")
+    return value in ("1", "true", "yes", "on")
+
+
 def _positive_int(text) -> int:
     value = int(text)
     if value < 1:
@@ -86,16 +99,25 @@ class Limits:
     """What the service accepts and how much work it takes on. Sizes in MiB, times in seconds."""
 
     max_body_mb: float = 512.0  # request body, refused (413) while it streams in
-    max_pixels: int = 64 * 1024 * 1024  # width x height summed over all parts and MIP levels (one 8K x 8K frame)
+    max_pixels: int = 4096 * 4096  # width x height summed over all parts and MIP levels: 16.8 MP, imgproxy's default
+    max_decode_ratio: float = 256.0  # float32 bytes decoded per byte of file, beyond decode_free_mb; beyond: 413
+    decode_free_mb: float = 128.0  # float32 pixels any file may decode to, however small it is
     max_resolution: int = 16384  # width or height of any part's data window
     max_channels: int = 64  # channels of any part
     max_parts: int = 16  # subimages (EXR parts) and MIP levels together
     formats: tuple[str, ...] = KNOWN_FORMATS  # allowed formats, chosen by magic bytes
-    timeout_s: float = 120.0  # per request: upload, queue wait and the job together
+    timeout_s: float = 30.0  # per request: upload, queue wait and the job together (imgproxy's: 10)
     jobs: int = _default_jobs()  # worker processes = CPU jobs at once
     queue: int = 8  # requests with their body in that may wait for a worker; beyond: 503 + Retry-After
     uploads: int = 32  # requests at once from their first byte to their answer; beyond: 503 at once
     retry_after_s: int = 5  # the Retry-After of a 503
+    client_uploads: int = 0  # places of `uploads` one client (API key, else address) may hold; 0: a quarter
+    client_jobs: int = 0  # places of `jobs + queue` one client may hold; 0: half
+    client_cpu_s: float = 120.0  # worker CPU seconds a client may spend at once (a bucket), then 429
+    client_cpu_share: float = 0.5  # the bucket refills at this share of the workers' CPU seconds per second
+    key_failures: int = 5  # wrong API keys an address may send before each next one doubles its wait (429)
+    allowed_hosts: tuple[str, ...] = ()  # Host names accepted; empty: loopback names without a key, any with one
+    docs: bool = False  # serve /docs and /redoc (Swagger UI and ReDoc load their scripts from a CDN)
     worker_memory_mb: int = 0  # RLIMIT_AS of each worker (address space, not RSS); 0: default_worker_memory_mb
     body_timeout_s: float = 30.0  # longest wait between two reads of a body (nginx's client_body_timeout: 60)
     min_upload_rate_kib: float = 32.0  # KiB/s: a body must arrive by body_timeout_s + received / this rate
@@ -108,12 +130,21 @@ class Limits:
 
     def __post_init__(self):
         object.__setattr__(self, "formats", _formats(",".join(self.formats)))
+        object.__setattr__(self, "allowed_hosts", _hosts(self.allowed_hosts))
         if not self.worker_memory_mb:
             object.__setattr__(self, "worker_memory_mb", default_worker_memory_mb(self.jobs))
+        if not self.client_uploads:
+            object.__setattr__(self, "client_uploads", max(1, self.uploads // 4))
+        if not self.client_jobs:
+            object.__setattr__(self, "client_jobs", max(1, (self.jobs + self.queue) // 2))
 
     @property
     def max_body_bytes(self) -> int:
         return int(self.max_body_mb * 1024 * 1024)
+
+    def decode_budget(self, file_bytes: int) -> int:
+        """Bytes of float32 pixels a file of ``file_bytes`` may decode to."""
+        return int(max(self.decode_free_mb * 1024 * 1024, self.max_decode_ratio * file_bytes))
 
     @property
     def min_upload_rate(self) -> float:
@@ -124,6 +155,8 @@ class Limits:
 _PARSERS = {
     "max_body_mb": _positive_float,
     "max_pixels": _positive_int,
+    "max_decode_ratio": _positive_float,
+    "decode_free_mb": _positive_float,
     "max_resolution": _positive_int,
     "max_channels": _positive_int,
     "max_parts": _positive_int,
@@ -133,6 +166,13 @@ _PARSERS = {
     "queue": _non_negative_int,
     "uploads": _positive_int,
     "retry_after_s": _positive_int,
+    "client_uploads": _positive_int,
+    "client_jobs": _positive_int,
+    "client_cpu_s": _positive_float,
+    "client_cpu_share": _positive_float,
+    "key_failures": _non_negative_int,
+    "allowed_hosts": _hosts,
+    "docs": _bool,
     "worker_memory_mb": _positive_int,
     "body_timeout_s": _positive_float,
     "min_upload_rate_kib": _positive_float,
@@ -147,6 +187,9 @@ _PARSERS = {
 _HELP = {
     "max_body_mb": "largest request body in MiB, refused with 413 while it streams in",
     "max_pixels": "most pixels (width x height) in a file, all parts and MIP levels together, from the header",
+    "max_decode_ratio": "most bytes of float32 pixels (pixels x channels x 4, all parts and MIP levels) per byte of "
+    "the file, from the header, beyond decode-free-mb (413)",
+    "decode_free_mb": "MiB of float32 pixels any file may decode to, whatever its size",
     "max_resolution": "largest width or height of any image part",
     "max_channels": "most channels in any image part",
     "max_parts": "most subimages (EXR parts) and MIP levels in a file",
@@ -157,6 +200,15 @@ _HELP = {
     "uploads": "requests at once, from their first byte to their answer (uploading, queued or running); "
     "beyond that, 503 at once",
     "retry_after_s": "the Retry-After seconds of a 503",
+    "client_uploads": "places of --uploads one client (its API key, else its address) may hold; beyond, 429 "
+    "(default: a quarter of --uploads)",
+    "client_jobs": "running and queued jobs one client may have; beyond, 429 (default: half of --jobs + --queue)",
+    "client_cpu_s": "worker CPU seconds a client may spend in a burst; beyond, 429 until its share refills",
+    "client_cpu_share": "share of the workers' CPU seconds per second that refills a client's burst",
+    "key_failures": "wrong API keys an address may send; each one more doubles the wait before the next (429)",
+    "allowed_hosts": "host names the Host header may name, comma-separated, * for any (default: the loopback "
+    "names localhost, 127.0.0.1, ::1 without an API key; any with one)",
+    "docs": "1: serve /docs and /redoc (their scripts load from a CDN); the schema is at /openapi.json either way",
     "worker_memory_mb": "address-space limit of each worker process in MiB (RLIMIT_AS); a file whose estimated "
     "working memory is over half of it is refused from its header",
     "body_timeout_s": "longest wait in seconds between two reads of a request body (408)",

@@ -29,13 +29,27 @@ OTHER = "other"
 CONTENT_TYPE = CONTENT_TYPE_LATEST
 
 
+def app_routes(scope):
+    """The app's routes, those of included routers among them (FastAPI wraps an included router in one
+    object that matches for all its routes and names none)."""
+
+    def walk(routes):
+        for route in routes:
+            inner = getattr(route, "original_router", None)
+            if inner is not None:
+                yield from walk(getattr(inner, "routes", ()))
+            else:
+                yield route
+
+    yield from walk(getattr(getattr(scope.get("app"), "router", None), "routes", ()))
+
+
 def route_label(scope) -> str:
     """The path template of the route that serves ``scope`` (also one refused before routing), else other."""
     route = scope.get("route")
     if route is not None and getattr(route, "path", None):
         return route.path
-    app = scope.get("app")
-    for candidate in getattr(getattr(app, "router", None), "routes", ()):
+    for candidate in app_routes(scope):
         try:
             match, _ = candidate.matches(scope)
         except Exception:  # a route that cannot judge this scope does not name it
@@ -57,6 +71,7 @@ class _PoolCollector:
     COUNTERS = (
         ("relight_worker_restarts", "Workers started to replace others (dead, past their time, hung).", "restarts"),
         ("relight_workers_unhealthy", "Workers found stopped, or idle and silent, and killed.", "unhealthy"),
+        ("relight_jobs_cancelled", "Running jobs asked to stop (their client went away); workers kept.", "cancelled"),
     )
 
     def __init__(self, metrics: Metrics):

@@ -33,14 +33,6 @@ ORIGINAL = "original"  # a panel without relight
 # --- reading ----------------------------------------------------------------------------------------
 
 
-def _image(src: str, expected_format: str):
-    """The checked, decoded file."""
-    from relight.io import read_image
-
-    jobs.check_header(src, expected_format, jobs._LIMITS)
-    return read_image(src)
-
-
 def _layers(spec) -> tuple[dict, dict]:
     """``({prefix: channels} of the colour layers, {prefix: reason} of the data layers)`` of a part, as
     ``relight apply`` decides them by default (:func:`relight.layers.decide`): a preview shows what a
@@ -59,17 +51,26 @@ def _layers(spec) -> tuple[dict, dict]:
     return colour, data
 
 
-def _layer(image, part: int, layer: str) -> np.ndarray:
-    """The (H, W, 3) float32 R, G, B of colour layer ``layer`` (``""``: the plain R, G, B) in part ``part``."""
-    if not 0 <= part < len(image.parts):
-        raise UsageError(f"part {part}: the file has {len(image.parts)} part(s), 0 to {len(image.parts) - 1}")
-    colour, data = _layers(image.parts[part].spec)
+def _channels(spec, part: int, layer: str) -> list[int]:
+    """The indices of the R, G, B of colour layer ``layer`` (``""``: the plain R, G, B) in part ``part``."""
+    colour, data = _layers(spec)
     if layer in data:
         raise UsageError(f"layer {layer!r} is {data[layer]}: relight copies it unchanged, so it has no preview")
     if layer not in colour:
         names = ", ".join(repr(p) if p else "'' (R, G, B)" for p in colour) or "none"
         raise UsageError(f"layer {layer!r}: part {part}'s colour layers are {names}")
-    return np.ascontiguousarray(image.parts[part].pixels[..., colour[layer]], dtype=np.float32)
+    return list(colour[layer])
+
+
+def _reduced(src: str, expected_format: str, part: int, layer: str, long_edge: int):
+    """``(rgb, spec, format)``: the layer at ``long_edge`` on its long edge, decoded at reduced resolution
+    (:mod:`relight_server.reduced`: a MIP level, or bands averaged down while they are read) once the
+    header is checked; stopped between bands when the job is cancelled."""
+    from .reduced import read_layer
+
+    format_name, _ = jobs.check_header(src, expected_format, jobs._LIMITS)
+    read = read_layer(src, part, lambda spec: _channels(spec, part, layer), long_edge, check=jobs.cancel_point)
+    return downscale(read.rgb, long_edge), read.spec, format_name
 
 
 def downscale(rgb: np.ndarray, long_edge: int) -> np.ndarray:
@@ -87,12 +88,12 @@ def downscale(rgb: np.ndarray, long_edge: int) -> np.ndarray:
     return small.get_pixels(oiio.FLOAT).reshape(height, width, 3)
 
 
-def _space(image, part: int, given: str | None) -> tuple[object, str]:
+def _space(spec, format_name: str, given: str | None) -> tuple[object, str]:
     """The part's colour space and why, by the policy of ``relight apply`` (pipeline.input_space): a name
     of the config, or the RGB the file's own chromaticities define (an object with ``rgb_to_xyz()``)."""
     from relight.pipeline import input_space
 
-    return input_space(image.parts[part].spec, image.format_name, given)
+    return input_space(spec, format_name, given)
 
 
 # --- relight and display ----------------------------------------------------------------------------
@@ -244,9 +245,8 @@ def proxy_job(src: str, expected_format: str, dst: str, part: int, layer: str, l
     ``colorInteropID`` is the file's detected colour space, so that a preview of it is a preview of the file."""
     import OpenImageIO as oiio
 
-    image = _image(src, expected_format)
-    rgb = downscale(_layer(image, part, layer), long_edge)
-    space, _ = _space(image, part, None)
+    rgb, part_spec, format_name = _reduced(src, expected_format, part, layer, long_edge)
+    space, _ = _space(part_spec, format_name, None)
     h, w = rgb.shape[:2]
     spec = oiio.ImageSpec(w, h, 3, "float")
     spec.channelnames = ("R", "G", "B")
@@ -254,15 +254,18 @@ def proxy_job(src: str, expected_format: str, dst: str, part: int, layer: str, l
     if isinstance(space, str):
         spec.attribute("colorInteropID", space)
     else:  # the file's own chromaticities: the proxy keeps them, and is detected the same way
-        spec.attribute(
-            "chromaticities", oiio.TypeDesc("float[8]"), image.parts[part].spec.getattribute("chromaticities")
-        )
+        spec.attribute("chromaticities", oiio.TypeDesc("float[8]"), part_spec.getattribute("chromaticities"))
     out = oiio.ImageOutput.create(dst)
     if out is None or not out.open(dst, spec) or not out.write_image(rgb):
         raise UnsupportedInput(f"the proxy could not be written: {oiio.geterror()}")
     out.close()
-    full = image.parts[part].pixels.shape
-    return {"width": w, "height": h, "source_width": full[1], "source_height": full[0], "colour_space": str(space)}
+    return {
+        "width": w,
+        "height": h,
+        "source_width": part_spec.width,
+        "source_height": part_spec.height,
+        "colour_space": str(space),
+    }
 
 
 @jobs._typed
@@ -279,9 +282,8 @@ def preview_job(
     view: str,
 ) -> dict:
     """The layer downscaled, relit by ``request`` (None: as it is) and display-encoded, as a PNG."""
-    image = _image(src, expected_format)
-    rgb = downscale(_layer(image, part, layer), long_edge)
-    space, reason = _space(image, part, input_space)
+    rgb, spec, format_name = _reduced(src, expected_format, part, layer, long_edge)
+    space, reason = _space(spec, format_name, input_space)
     write_png(dst, display(_relit(rgb, request, space, reason), space, exposure, view))
     return {"width": rgb.shape[1], "height": rgb.shape[0], "colour_space": str(space)}
 
@@ -304,9 +306,8 @@ def delta_job(
     sheet's black-red-yellow-white ramp saturating at ``top``; its mean, 95th percentile and maximum."""
     from relight.example import heat
 
-    image = _image(src, expected_format)
-    rgb = downscale(_layer(image, part, layer), long_edge)
-    space, reason = _space(image, part, input_space)
+    rgb, spec, format_name = _reduced(src, expected_format, part, layer, long_edge)
+    space, reason = _space(spec, format_name, input_space)
     de = delta_e00(_relit(rgb, a, space, reason), _relit(rgb, b, space, reason), space, exposure)
     write_png(dst, heat(de, top))
     return {"mean": float(de.mean()), "p95": float(np.percentile(de, 95)), "max": float(de.max())}

@@ -9,6 +9,8 @@ missing from it.
 
 from __future__ import annotations
 
+import re
+
 from relight.errors import RelightError, safe_text
 
 PROBLEM_TYPE = "application/problem+json"
@@ -24,12 +26,15 @@ KINDS = {
     "bad-multipart": (400, "Malformed multipart body"),
     "incomplete-body": (400, "Incomplete body"),
     "unauthorized": (401, "Missing or wrong API key"),
+    "cross-origin": (403, "Cross-origin request refused"),  # a page of another origin (server/access.py)
     "not-found": (404, "Not found"),
     "method-not-allowed": (405, "Method not allowed"),
     "request-timeout": (408, "Request too slow"),  # its headers, or its body (between reads, or on average)
     "output-exists": (409, "Output exists"),  # relight.errors.OutputExists: the service never names outputs
     "too-large": (413, "Too large"),
     "unsupported-format": (415, "Unsupported image format"),
+    "unknown-host": (421, "Unknown Host"),  # not a name of this service: DNS rebinding (server/access.py)
+    "too-many-requests": (429, "Too many requests"),  # past the client's fair share, or after wrong keys
     "headers-too-large": (431, "Request headers too large"),
     # the file (relight.errors.InputError and its kinds)
     "unreadable-image": (422, "Unreadable image"),
@@ -78,8 +83,33 @@ class Problem(Exception):
 
 
 def from_error(exc: RelightError) -> Problem:
-    """The problem of a relight error: its type's ``kind``, its message as the detail."""
-    return Problem(getattr(exc, "kind", "internal"), str(exc) or type(exc).__name__)
+    """The problem of a relight error: its type's ``kind``, its message in HTTP's words as the detail."""
+    return Problem(getattr(exc, "kind", "internal"), http_wording(str(exc) or type(exc).__name__))
+
+
+#: The command line's flags that are query parameters of the service, by flag.
+QUERY_FLAGS = {
+    f"--{name}": name.replace("-", "_")
+    for name in (
+        *("from", "to", "space", "method", "input-space", "coefficients", "alpha", "blend", "config", "allow-loss"),
+    )
+}
+_FLAG = re.compile(r"(pass )?(--[a-z]+(?:-[a-z]+)*)( (?=[a-z]))?")
+
+
+def http_wording(text: str) -> str:
+    """``text`` (relight's messages name the command line's flags) with the query parameters' names instead:
+    ``pass --allow-loss clip`` -> ``pass allow_loss=clip``, ``(--allow-loss)`` -> ``(allow_loss)``."""
+
+    def word(match):
+        name = QUERY_FLAGS.get(match.group(2))
+        if name is None:
+            return match.group(0)
+        if match.group(1) and match.group(3):
+            return f"pass {name}="
+        return (match.group(1) or "") + name + (match.group(3) or "")
+
+    return _FLAG.sub(word, text)
 
 
 #: The JSON schema of a problem document (components/schemas/Problem in the OpenAPI document).
@@ -109,7 +139,7 @@ def openapi_responses(*kinds: str) -> dict:
             "description": "; ".join(f"{KINDS[n][1]} (`{BASE}{n}`)" for n in names),
             "content": {PROBLEM_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}},
         }
-        if status == 503:
+        if status in (429, 503):
             out[status]["headers"] = {
                 "Retry-After": {"description": "seconds to wait before retrying", "schema": {"type": "integer"}}
             }

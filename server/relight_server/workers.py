@@ -10,8 +10,11 @@ and replaced. Here, on top of it:
   byte to its answer (503 at once beyond). :meth:`Workers.run` takes one of ``jobs + queue`` places only
   once the body has arrived (503 with ``Retry-After`` beyond): a slow upload holds no job's place;
 - the deadline: a job gets what is left of its request's time, waiting included;
-- the client: when it closes its connection, its job is cancelled (a waiting job never starts; a running
-  one has its worker stopped and replaced);
+- a fair share per client (:mod:`relight_server.share`): its upload places, job places and CPU seconds
+  (429 beyond), and the workers' turns go round the clients;
+- the client: when it closes its connection, its job is cancelled: a waiting job never starts; a running
+  one is asked to stop (its slot's cancel flag, :func:`relight_server.jobs.cancel_point`) and stops at its
+  next band, its worker kept. A worker is stopped and replaced only when a job outlives its time limit;
 - health: every ``health_interval_s`` each worker is checked: one that is stopped (SIGSTOP, a frozen
   cgroup), or that is idle and has not written its heartbeat for :data:`SILENT_INTERVALS` intervals, is
   killed, and the pool starts its replacement at once (a ping job), not when the next request waits;
@@ -21,6 +24,7 @@ and replaced. Here, on top of it:
 from __future__ import annotations
 
 import asyncio
+import multiprocessing
 import os
 import signal
 import sys
@@ -30,9 +34,11 @@ from relight.errors import ServiceFault, WorkerDied
 from relight.pool import JobTimeout, WorkerPool, cores
 
 from . import jobs
+from .access import current_client
 from .connections import client_gone
 from .limits import Limits
 from .problems import Problem
+from .share import FairShare
 
 READY_TIMEOUT_S = 180.0  # the workers' start and warm-up (imports, numba compiles) on a slow machine
 #: Health checks an idle worker may miss its heartbeat for before it counts as hung.
@@ -53,6 +59,13 @@ class Workers:
         self.admitted = 0  # requests with a job's place: queued or running
         self.submitted = 0  # jobs handed to the pool and not done
         self.unhealthy = 0  # workers killed because they were stopped, or idle and silent
+        self.cancelled = 0  # running jobs asked to stop because their client went away
+        self.share = FairShare(limits, limits.jobs, limits.client_cpu_share * limits.jobs * self.threads)
+        # one slot per job running at once, shared with the workers: a cancel flag and the CPU seconds taken
+        spawn = multiprocessing.get_context("spawn")
+        self._cancel = spawn.RawArray("b", limits.jobs)
+        self._cpu = spawn.RawArray("d", limits.jobs)
+        self._free_slots = list(range(limits.jobs))
         self._pool: WorkerPool | None = None
         self._pids: list[int] = []
         self._seen: set[int] = set()  # every worker pid seen: restarts = those beyond the first generation
@@ -67,7 +80,13 @@ class Workers:
             threads=self.threads,
             memory_mb=self.limits.worker_memory_mb,
             initializer=jobs.init_worker,
-            initargs=(self.limits, self.warm, self.heartbeats, min(HEARTBEAT_S, self.limits.health_interval_s)),
+            initargs=(
+                self.limits,
+                self.warm,
+                self.heartbeats,
+                min(HEARTBEAT_S, self.limits.health_interval_s),
+                (self._cancel, self._cpu),
+            ),
         )
 
     async def start(self) -> None:
@@ -196,7 +215,9 @@ class Workers:
 
     def admit(self) -> _Admission:
         """One of the ``uploads`` places, held from the request's first byte to its answer, or 503
-        (``overloaded``) when they are taken. The job's place is taken later, by :meth:`run`."""
+        (``overloaded``) when they are taken, 429 past the client's share. The job's place is taken later,
+        by :meth:`run`."""
+        client = current_client()
         if self.held >= self.limits.uploads:
             raise Problem(
                 "overloaded",
@@ -204,17 +225,20 @@ class Workers:
                 f"retry after {self.limits.retry_after_s} s",
                 headers=self._retry(),
             )
+        self.share.hold(client)
         self.held += 1
-        return _Admission(self)
+        return _Admission(self, client)
 
     def _retry(self) -> dict:
         return {"Retry-After": str(self.limits.retry_after_s)}
 
     async def run(self, fn, *args, deadline: float):
         """``fn(*args)`` in a worker before ``deadline`` (``time.monotonic()``), once one of ``jobs + queue``
-        places is free (else 503 ``overloaded`` at once): its result, or its typed error; a :class:`Problem`
-        ``timeout`` past the deadline, ``client-closed`` when the client went away (the job is cancelled),
-        :class:`ServiceFault` when the worker died."""
+        places is free (else 503 ``overloaded`` at once; 429 past the client's share) and it is the client's
+        turn: its result, or its typed error; a :class:`Problem` ``timeout`` past the deadline,
+        ``client-closed`` when the client went away (the job is cancelled), :class:`ServiceFault` when the
+        worker died."""
+        client = current_client()
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             raise self._timeout()
@@ -225,21 +249,40 @@ class Workers:
                 f"+ {self.limits.queue} queued); retry after {self.limits.retry_after_s} s",
                 headers=self._retry(),
             )
-        job = self._pool.submit(fn, *args, timeout=remaining)
+        self.share.admit(client)
         self.admitted += 1
-        self.submitted += 1
-        answer = asyncio.wrap_future(job)
         gone = asyncio.ensure_future(client_gone())
+        slot = job = started = None
         try:
-            done, _ = await asyncio.wait({answer, gone}, timeout=remaining, return_when=asyncio.FIRST_COMPLETED)
+            turn = asyncio.ensure_future(self.share.turn(client, remaining))
+            await asyncio.wait({turn, gone}, return_when=asyncio.FIRST_COMPLETED)
+            if not turn.done():  # the client went while its job waited: it never starts
+                turn.cancel()
+                await asyncio.gather(turn, return_exceptions=True)
+                raise Problem("client-closed", "the client closed the connection; its job was cancelled")
+            try:
+                turn.result()
+            except asyncio.TimeoutError:
+                raise self._timeout() from None
+            slot = self._free_slots.pop()
+            self._cancel[slot], self._cpu[slot] = 0, 0.0
+            started = time.monotonic()
+            job = self._pool.submit(jobs.in_slot, slot, fn, *args, timeout=max(0.001, deadline - started))
+            self.submitted += 1
+            answer = asyncio.wrap_future(job)
+            done, _ = await asyncio.wait(
+                {answer, gone}, timeout=deadline - time.monotonic(), return_when=asyncio.FIRST_COMPLETED
+            )
             if answer in done:
                 return answer.result()
-            job.kill()  # waiting: never started; running: its worker is stopped and replaced
             if gone in done:
+                await self._stop(job, answer, slot, deadline)
                 raise Problem("client-closed", "the client closed the connection; its job was cancelled")
+            job.kill()  # past the time limit: its worker is stopped and replaced
             raise self._timeout()
         except asyncio.CancelledError:  # the request was abandoned (the server stops)
-            job.kill()
+            if job is not None:
+                job.kill()
             raise
         except JobTimeout:
             raise self._timeout() from None
@@ -251,8 +294,29 @@ class Workers:
         finally:
             gone.cancel()
             self.admitted -= 1
-            self.submitted -= 1
+            cpu = 0.0
+            if job is not None:
+                self.submitted -= 1
+                cpu = self._cpu[slot] if job.done() else 0.0  # what the worker measured
+                if not cpu:  # killed, or died: its whole time, every thread
+                    cpu = (time.monotonic() - started) * self.threads
+            if slot is not None:
+                self._free_slots.append(slot)
+                self.share.end_turn()
+            self.share.done(client, cpu)
             self._poll()
+
+    async def _stop(self, job, answer, slot: int, deadline: float) -> None:
+        """Ask the running ``job`` to stop at its next band and wait for it, its worker kept; killed only at
+        the deadline."""
+        self._cancel[slot] = 1
+        self.cancelled += 1
+        try:
+            await asyncio.wait_for(asyncio.shield(answer), max(0.0, deadline - time.monotonic()))
+        except asyncio.TimeoutError:
+            job.kill()
+        except Exception:  # its JobCancelled, or whatever it ended with: nobody is waiting for the answer
+            pass
 
     def _timeout(self) -> Problem:
         return Problem(
@@ -263,14 +327,16 @@ class Workers:
 
 
 class _Admission:
-    def __init__(self, workers: Workers):
+    def __init__(self, workers: Workers, client: str):
         self.workers = workers
+        self.client = client
         self.done = False
 
     def release(self) -> None:
         if not self.done:
             self.done = True
             self.workers.held -= 1
+            self.workers.share.release(self.client)
 
     def __enter__(self):
         return self

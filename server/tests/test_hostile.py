@@ -133,14 +133,16 @@ def test_random_method_tokens_leave_the_metrics_bounded(server):
 
 
 def test_ten_drip_feeding_clients_do_not_stop_a_normal_request(server, small):
-    """10 bodies at 5 bytes/s (each announcing 100 kB): they hold no job's place, the normal request is
-    answered at once, and each drip-feeder is cut off with 408 once below the minimum rate."""
+    """10 bodies at 5 bytes/s (each announcing 100 kB), from 10 addresses (one client's share of the upload
+    places is 4): they hold no job's place, the normal request is answered at once, and each drip-feeder is
+    cut off with 408 once below the minimum rate."""
     answers = {}
 
     def drip(i: int) -> None:
-        with socket.create_connection(("127.0.0.1", server.port), timeout=30) as s:
+        with socket.create_connection(("127.0.0.1", server.port), 30, (f"127.0.1.{i + 1}", 0)) as s:
             s.sendall(
-                b"POST /v1/relight?from=D65&to=A HTTP/1.1\r\nHost: x\r\nContent-Length: 100000\r\n\r\n\x76\x2f\x31\x01"
+                b"POST /v1/relight?from=D65&to=A HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                b"Content-Length: 100000\r\n\r\n\x76\x2f\x31\x01"
             )
             start, out = time.monotonic(), b""
             try:
@@ -171,7 +173,7 @@ def test_ten_drip_feeding_clients_do_not_stop_a_normal_request(server, small):
 
 
 def test_an_unfinished_header_is_closed_within_the_header_timeout(server):
-    seconds, out = raw(server.port, b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Half: ")
+    seconds, out = raw(server.port, b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Half: ")
     code, headers, body = split(out)
     problem(code, headers, body, 408, "request-timeout")
     assert headers["connection"] == "close" and seconds < 3  # --header-timeout-s 1
@@ -199,7 +201,7 @@ def test_an_early_4xx_closes_the_connection_and_reads_no_more_of_the_body(server
     """A bad request announcing 1 GiB: 400 with Connection: close at once; the server half-closes and
     stops reading, so the client cannot push more than a little of the body."""
     with socket.create_connection(("127.0.0.1", server.port), timeout=10) as s:
-        s.sendall(b"POST /v1/relight?from=D65 HTTP/1.1\r\nHost: x\r\nContent-Length: 1073741824\r\n\r\n")
+        s.sendall(b"POST /v1/relight?from=D65 HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 1073741824\r\n\r\n")
         s.sendall(b"\x76\x2f\x31\x01" + bytes(4096))
         out = b""
         while b"\r\n\r\n" not in out or len(split(out)[2]) < int(split(out)[1]["content-length"]):
@@ -224,8 +226,8 @@ def test_an_early_4xx_closes_the_connection_and_reads_no_more_of_the_body(server
     ("request_bytes", "status", "kind"),
     [
         (b"GARBAGE\r\n\r\n", 400, "bad-request"),
-        (b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 5000 + b"\r\n\r\n", 431, "headers-too-large"),
-        (b"POST /v1/relight HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip\r\n\r\n", 501, "not-implemented"),
+        (b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Big: " + b"a" * 5000 + b"\r\n\r\n", 431, "headers-too-large"),
+        (b"POST /v1/relight HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: gzip\r\n\r\n", 501, "not-implemented"),
     ],
 )
 def test_what_the_parser_refuses_is_a_problem_document(server, request_bytes, status, kind):
@@ -341,20 +343,24 @@ def test_a_stopped_idle_worker_is_found_and_replaced(server, small):
     assert metric(server, "relight_workers_unhealthy_total") >= 1
 
 
-def test_a_client_that_goes_away_has_its_job_cancelled(server, slow_frame, small):
+def test_a_client_that_goes_away_has_its_job_stopped_and_its_worker_kept(server, slow_frame, small):
+    """The job stops at its next band (the cancel flag); the worker is not killed for it, and serves the next."""
     (worker,) = server.workers()
+    restarts, cancelled = server.health()["worker_restarts"], metric(server, "relight_jobs_cancelled_total")
     s = socket.create_connection(("127.0.0.1", server.port), timeout=30)
     s.sendall(
-        b"POST /v1/relight?from=D65&to=A&method=spectral:smits1999 HTTP/1.1\r\nHost: x\r\n"
+        b"POST /v1/relight?from=D65&to=A&method=spectral:smits1999 HTTP/1.1\r\nHost: 127.0.0.1\r\n"
         b"Content-Length: %d\r\n\r\n" % len(slow_frame) + slow_frame
     )
     wait_for(lambda: server.health()["running"] == 1, 20, "the job runs")
     s.close()
-    start = time.monotonic()
-    wait_for(lambda: not worker.is_running() or worker.status() == psutil.STATUS_ZOMBIE, 10, "its worker stopped")
-    assert time.monotonic() - start < 5
+    wait_for(lambda: server.health()["running"] == 0, 20, "the job stopped")
+    assert metric(server, "relight_jobs_cancelled_total") == cancelled + 1
+    assert worker.is_running() and worker.status() != psutil.STATUS_ZOMBIE and server.workers() == [worker]
+    assert server.health()["worker_restarts"] == restarts
     assert 'status="499"' in server.get("/metrics")[2].decode()
     assert server.post("/v1/relight?from=D65&to=A", small)[0] == 200
+    assert server.workers() == [worker]
 
 
 # --- logs ---------------------------------------------------------------------------------------------------

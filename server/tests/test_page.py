@@ -352,7 +352,7 @@ def test_page_requests_share_the_services_admission(server):
     """A preview still uploading holds the service's only place: /v1/relight, /v1/info and /v1/plan are 503."""
     plan = "/v1/plan?" + query(source=SKY, to=YELLOW)
     with socket.create_connection(("127.0.0.1", server.port)) as slow:
-        request = f"POST /v1/preview?{query(source=SKY, to=YELLOW)} HTTP/1.1\r\nHost: x\r\n"
+        request = f"POST /v1/preview?{query(source=SKY, to=YELLOW)} HTTP/1.1\r\nHost: 127.0.0.1\r\n"
         headers = f"Authorization: {KEY['Authorization']}\r\nContent-Length: 100000\r\n\r\n"
         slow.sendall((request + headers).encode() + b"v/1\x01")
         deadline = time.monotonic() + 20

@@ -136,11 +136,14 @@ def test_a_lossy_output_is_refused_unless_allowed_and_then_named(server, tmp_pat
     buf.write(str(path))
     relight = "/v1/relight?from=D65&to=3200K&method=classical&format=input"
     doc = assert_problem(server.post(relight, path.read_bytes()), 422, "25% of pixels clipped", kind="lossy-output")
-    assert "allow-loss clip" in doc["detail"]
+    assert "pass allow_loss=clip" in doc["detail"] and "--allow-loss" not in doc["detail"]  # the query's words
     code, headers, body = server.post(relight + "&allow_loss=clip", path.read_bytes())
     assert code == 200 and body.startswith(b"\x89PNG"), body
-    assert "25% of pixels clipped" in {k.lower(): v for k, v in headers.items()}["x-relight-warnings"]
-    assert_problem(server.post(relight + "&allow_loss=everything", path.read_bytes()), 400, "unknown kind")
+    warnings = {k.lower(): v for k, v in headers.items()}["x-relight-warnings"]
+    assert "25% of pixels clipped" in warnings and "(allow_loss)" in warnings
+    assert "relight-server-" not in warnings and "/tmp" not in warnings and "out.png" not in warnings  # no private path
+    doc = assert_problem(server.post(relight + "&allow_loss=everything", path.read_bytes()), 400, "unknown kind")
+    assert doc["detail"].startswith("allow_loss: unknown kind")
     assert server.private_files() == []
 
 
@@ -160,7 +163,7 @@ def test_listings_and_export(server):
     assert_problem(server.post("/v1/ocio/export?from=D65&to=nowhere"), 400, "unknown illuminant", kind="unknown-name")
     schema = json.loads(server.get("/openapi.json")[2])
     assert "Problem" in schema["components"]["schemas"] and "/v1/relight" in schema["paths"]
-    assert server.get("/docs")[0] == 200
+    assert server.get("/docs")[0] == 404  # Swagger UI loads from a CDN: off by default (--docs 1)
 
 
 def test_metrics(server):
@@ -307,7 +310,7 @@ def test_a_slow_upload_holds_no_job_place_and_a_full_queue_is_503(server, rgbaz,
     # jobs=1, queue=0. A job's place is taken only once the body has arrived: a slow upload leaves it free.
     slow = socket.create_connection(("127.0.0.1", server.port))
     slow.sendall(
-        b"POST /v1/relight?from=D65&to=A HTTP/1.1\r\nHost: x\r\nContent-Type: application/octet-stream\r\n"
+        b"POST /v1/relight?from=D65&to=A HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/octet-stream\r\n"
         b"Content-Length: 100000\r\n\r\n\x76\x2f\x31\x01"
     )
     big = long_job_frame(tmp_path / "long.exr", 2000).read_bytes()  # 4 MP: the module server's limit
@@ -340,6 +343,10 @@ def test_a_slow_upload_holds_no_job_place_and_a_full_queue_is_503(server, rgbaz,
     assert 'relight_rejections_total{reason="overloaded"}' in server.get("/metrics")[2].decode()
 
 
+#: A one-colour 16 MP frame decodes to 1000 times its size: past the decode budget but for this.
+FLAT = ("--max-decode-ratio", "100000")
+
+
 def _wait_gone(process, seconds: float = 10) -> None:
     psutil = pytest.importorskip("psutil")
     deadline = time.monotonic() + seconds
@@ -366,7 +373,7 @@ def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(start_serv
     # 10 s on 2 cores; the limit is 1 s. It must run out while the job runs, not before a worker takes it,
     # so the worker is warmed by a small request first.
     big = long_job_frame(tmp_path / "big.exr", 4096)
-    s = start_server("--jobs", "1", "--timeout-s", "1")
+    s = start_server("--jobs", "1", "--timeout-s", "1", *FLAT)
     warm = time.monotonic() + 30
     while s.post("/v1/relight?from=D65&to=A&method=classical", rgbaz.read_bytes())[0] != 200:
         assert time.monotonic() < warm  # a worker still starting makes the first small requests time out
@@ -390,16 +397,18 @@ def test_a_worker_killed_mid_job_is_a_503_service_fault_and_is_replaced(start_se
     import threading
 
     big = long_job_frame(tmp_path / "big.exr", 4096)
-    s = start_server("--jobs", "1", "--timeout-s", "60")
+    s = start_server("--jobs", "1", "--timeout-s", "60", *FLAT)
     (worker,) = s.workers()
     result = {}
     job = threading.Thread(
         target=lambda: result.update(r=s.post("/v1/relight?from=D65&to=A&method=spectral:smits1999", big.read_bytes()))
     )
     job.start()
-    deadline = time.monotonic() + 20
-    while worker.cpu_percent(interval=0.05) < 50:  # busy with the job
-        assert time.monotonic() < deadline
+    deadline = time.monotonic() + 60
+    spent = sum(worker.cpu_times()[:2])
+    while s.health()["running"] < 1 or sum(worker.cpu_times()[:2]) - spent < 1.0:  # busy with the job (events,
+        assert time.monotonic() < deadline  # not CPU percent: a loaded machine gives it a fifth of a core)
+        time.sleep(0.1)
     worker.kill()
     job.join(60)
     assert_problem(result["r"], 503, "SIGKILL", kind="service-fault")
@@ -429,7 +438,7 @@ def test_api_key(start_server):
     assert_problem(s.post("/v1/relight?from=D65"), 401, kind="unauthorized")
     for path in ("/docs", "/openapi.json", "/metrics", "/nowhere"):
         assert_problem(s.get(path), 401, kind="unauthorized")
-    assert s.get("/docs", key)[0] == 200 and s.get("/openapi.json", key)[0] == 200
+    assert s.get("/openapi.json", key)[0] == 200
     assert_problem(s.get("/nowhere", key), 404, kind="not-found")
     assert_problem(s.post("/v1/relight?from=D65", b"", key), 400, kind="bad-parameter")
     # the workers decode untrusted files: they are spawned without the key in their environment
