@@ -62,31 +62,31 @@ def plate_how(source: str) -> str | None:
     return source if is_plate_light(source) else None
 
 
-def _checked_plate(request_of, how: str, source, target, space, method, *rest):
+def _checked_plate(query, how: str):
     from relight.light import check_how
     from relight.methods import get as get_method
 
     kind, _ = check_how(how)
+    method = query.values.get("method") or "bilinear"
     try:
         needs_chart = get_method(method).needs == "chart"
-    except ValueError:  # an unknown method: request_of names it
+    except ValueError:  # an unknown method: the request's check names it
         needs_chart = False
     if needs_chart and kind != "chart":
         raise UsageError(f"{get_method(method).name} needs a chart: use from=chart")
-    request = request_of(PLACEHOLDER, target, space, "bilinear" if needs_chart else method, *rest)
+    request = query.request(source=PLACEHOLDER, method="bilinear" if needs_chart else method)
     return dataclasses.replace(request, method=get_method(method).name) if needs_chart else request
 
 
-async def checked(request_of, source, target, space, method, *rest):
-    """``(request, how)``: the checked request of /v1/relight (``request_of`` its checker, run in a thread),
-    and ``how`` when the old light is to be measured on the upload (the request then holds a placeholder
-    light and, for chart-fit, no chart yet: the worker adds both)."""
-    how = plate_how(source)
+async def checked(query):
+    """``(request, how)``: the checked request of /v1/relight (a :class:`relight_server.query.RequestQuery`,
+    checked in a thread), and ``how`` when the old light is to be measured on the upload (the request then
+    holds a placeholder light and, for chart-fit, no chart yet: the worker adds both)."""
+    how = plate_how(query.values.get("source"))
     loop = asyncio.get_running_loop()
     if how is None:
-        return await loop.run_in_executor(None, request_of, source, target, space, method, *rest), None
-    request = await loop.run_in_executor(None, _checked_plate, request_of, how, source, target, space, method, *rest)
-    return request, how
+        return await loop.run_in_executor(None, query.request), None
+    return await loop.run_in_executor(None, _checked_plate, query, how), how
 
 
 def light_headers(result: dict) -> dict:
@@ -140,7 +140,6 @@ async def light_endpoint(
 ) -> dict:
     service = request.app.state.service
     deadline = time.monotonic() + service.limits.timeout_s
-    service.authorise(request)
     await asyncio.get_running_loop().run_in_executor(None, _check_light_params, how, space, input_space)
     with service.workers.admit():
         upload = Upload(service.root)
