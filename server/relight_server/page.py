@@ -16,6 +16,9 @@ worker pool (:mod:`relight_server.workers`); the image work is :mod:`relight_ser
 - ``POST /v1/preview/delta``: the ΔE00 map between two panels: a PNG, its statistics in headers;
 - ``GET /v1/plan``: the planned relight (matrix, lights, the bilinear coefficients' native α) as JSON.
 
+The page itself draws on the GPU (WebGL2) from an image kept under its content id: those endpoints
+(``/v1/images``, ``/v1/images/{id}/proxy``, ``/v1/view-lut``) are :mod:`relight_server.page_images`.
+
 :func:`install` adds them to the app.
 """
 
@@ -168,6 +171,8 @@ async def page_settings(request: Request) -> dict:
     from relight.coefficients import PRESETS
     from relight.illuminants import CCT_RANGE_K
 
+    from . import page_images
+
     display, names = await _in_thread(_views)
     default_space, input_spaces = await _in_thread(_spaces)
     limits = service.limits
@@ -183,6 +188,7 @@ async def page_settings(request: Request) -> dict:
         "max_pixels": limits.max_pixels,
         "formats": list(limits.formats),
         "jobs": limits.jobs,
+        "image_cache": page_images.cache_settings(),
     }
 
 
@@ -380,6 +386,9 @@ async def plan(
 
 
 def install(app: FastAPI) -> None:
-    """Add the page (``/``, ``/static/*``) and its endpoints to ``app``."""
+    """Add the page (``/``, ``/static/*``) and its endpoints to ``app`` (the GPU's: page_images.py)."""
+    from . import page_images
+
     app.include_router(router)
+    app.include_router(page_images.router)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")

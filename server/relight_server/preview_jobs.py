@@ -11,7 +11,8 @@ is decoded (:func:`relight_server.jobs.check_header`).
 - :func:`preview_job`: a layer downscaled, relit as ``relight apply`` would (the same planner) and
   display-encoded (exposure, then the plain sRGB encoding or one of the config's views) into a PNG.
 - :func:`delta_job`: the ΔE00 map between two previews, as the example sheet's ramp, and its statistics.
-- :func:`plan_job`: the planned relight (matrices, lights, description) as JSON.
+- :func:`plan_job`: the planned relight (matrices, lights, description) as JSON; for the bilinear method
+  also its 27 coefficients, so that the page's GPU applies α and the blend without asking again.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from relight.errors import UnsupportedInput, UsageError
+from relight.operators import DEFAULT_THRESHOLD
 from relight.request import RelightRequest
 
 from . import jobs
@@ -336,6 +338,14 @@ def plan_job(request: RelightRequest, input_space: str | None) -> dict:
         k = relight.coefficients(request.coefficients or request.space)
         out["coefficients"] = k.name
         out["native_alpha"] = [float(v) for v in 1.0 - k.diagonal]
+        # what the page's GPU needs to evaluate ⊘ and ⊗ itself, with any α or blend (section 6): the 27
+        # coefficients before the control, ⊘'s threshold, and the pixels' way into the working space and back
+        out["K"] = [[[float(v) for v in row] for row in ke] for ke in k.K]
+        out["threshold"] = DEFAULT_THRESHOLD
+        eye = np.eye(3)
+        out["to_working"] = _listed(plan.to_working if plan.to_working is not None else eye)
+        out["from_working"] = _listed(plan.from_working if plan.from_working is not None else eye)
+        out["encoded_input"] = bool(plan.encoded_input)
     return out
 
 

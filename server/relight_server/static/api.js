@@ -68,12 +68,26 @@ export function setConcurrency(n) {
   slots = Math.max(1, n | 0);
 }
 
-async function slot() {
+// A place among the `slots`; a request aborted while it waits here is dropped before it is sent.
+async function slot(signal) {
   if (slots > 0) {
     slots -= 1;
     return;
   }
-  await new Promise((resolve) => waiting.push(resolve));
+  await new Promise((resolve, reject) => {
+    const entry = () => {
+      signal?.removeEventListener("abort", drop);
+      resolve();
+    };
+    const drop = () => {
+      const i = waiting.indexOf(entry);
+      if (i >= 0) waiting.splice(i, 1);
+      reject(new DOMException("aborted", "AbortError"));
+    };
+    if (signal?.aborted) return drop();
+    signal?.addEventListener("abort", drop, { once: true });
+    waiting.push(entry);
+  });
 }
 
 function release() {
@@ -111,19 +125,30 @@ function send(method, url, body, signal, label) {
   });
 }
 
-// One request. `as`: "json", "blob" or "text". Resolves {data, headers(name)}; rejects with a
-// ServiceError (one line) or an AbortError. A 503 "overloaded" is retried after its Retry-After.
-export async function call(method, path, { params, body, as = "json", signal, label = "Working" } = {}) {
+// One request. `as`: "json", "blob", "text" or "arraybuffer". Resolves {data, headers(name)}; rejects with
+// a ServiceError (one line) or an AbortError. A 503 "overloaded" is retried after its Retry-After.
+// `signal` drops the request while it waits for a place; once sent, it runs to its end (the service's
+// work is not cut short: an answer no longer wanted is left unread) unless `abortRunning`.
+export async function call(
+  method,
+  path,
+  { params, body, as = "json", signal, label = "Working", abortRunning = false } = {},
+) {
   const url = path + queryString(params);
-  await slot();
+  await slot(signal);
+  if (signal?.aborted) {
+    release();
+    throw new DOMException("aborted", "AbortError");
+  }
   active += 1;
   notify(label);
   try {
     for (let attempt = 0; ; attempt += 1) {
-      const xhr = await send(method, url, body, signal, label);
+      const xhr = await send(method, url, body, abortRunning ? signal : null, label);
       if (xhr.status >= 200 && xhr.status < 300) {
         const blob = xhr.response;
-        const data = as === "json" ? JSON.parse(await blob.text()) : as === "text" ? await blob.text() : blob;
+        const read = { json: async () => JSON.parse(await blob.text()), text: () => blob.text() };
+        const data = read[as] ? await read[as]() : as === "arraybuffer" ? await blob.arrayBuffer() : blob;
         return { data, headers: (name) => xhr.getResponseHeader(name) };
       }
       const error = await problemLine(xhr.status, xhr.response);

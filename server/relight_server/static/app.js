@@ -1,26 +1,42 @@
-// The page: load an image, set the lights and the paper's control, see 2-4 methods side by side (relit
-// and display-encoded by the service), a ΔE00 map and a wipe; export the relit file, the look and the
-// `relight apply` line. Every number shown comes from the service; the page only draws its PNGs.
+// The page: load an image, set the lights and the paper's control, see 2-4 methods side by side, a ΔE00
+// map and a wipe; export the relit file, the look and the `relight apply` line.
+//
+// The image goes to the service once (/v1/images: kept under its content id); the page then fetches its
+// proxy, sized to the panels in device pixels, as half floats, and draws every panel on the GPU (gpu.js).
+// A matrix method's 3x3 comes from /v1/plan (a few hundred bytes, once per lights and method); the
+// bilinear method's coefficients come once per working space and the GPU applies α and the blend itself,
+// so the paper's sliders, the exposure, the view, the ΔE00 map and the wipe ask the service for nothing.
+// Only the per-pixel methods (their relight is no matrix) are relit by the service, on its kept copy,
+// and marked so. Each redraw is a User Timing measure named `relight-frame`.
 
 import { ServiceError, apiKey, call, onActivity, setApiKey, setConcurrency } from "./api.js";
 import { applyCommand, numberText, relitName } from "./command.js";
 import { LIGHTS, buildLight, lightText, options, save, showLight } from "./controls.js";
+import { GPUView, IDENTITY, parseGrid } from "./gpu.js";
+import { bilinearMatrix, transferProblem } from "./operators.js";
 
 const $ = (id) => document.getElementById(id);
 const DEFAULT_METHODS = ["classical", "bilinear", "cat:cat16", "auto"]; // each works with r,g,b lights
 const EXAMPLE_NAME = "MtTamWest.exr";
+const TEXTURE_SPACE = "lin_rec709"; // the proxy's space on the GPU: what the exposure and display work in
+const QUIET_MS = 120; // requests wait for the controls to rest this long: a drag asks once, at its end
 
 const state = {
   settings: null,
   methods: [],
-  file: null, // the image as loaded: sent whole only for the full-frame download
+  file: null, // the image as loaded: sent again only for the full-frame download
   fileName: "",
-  info: null,
-  proxy: null, // its layer downscaled by the service (/v1/proxy): what every preview is made from
-  drawn: new Map(), // canvas id -> the request it shows
-  pending: new Map(), // canvas id -> AbortController of its request in flight
-  bitmaps: new Map(),
-  planKey: "",
+  image: null, // {id, info} from /v1/images
+  proxy: null, // {key, grid}: the chosen layer at the panels' size, scene-linear Rec.709 half floats
+  plans: new Map(), // plan query -> the plan (JSON)
+  relit: new Map(), // per-pixel panel query -> its grid relit by the service
+  luts: new Map(), // view -> {grid, error}
+  wanted: new Set(), // the keys the page needs now: a request for another is dropped while it waits
+  fetching: false,
+  pending: new Map(), // key -> {promise, control}
+  views: new Map(), // canvas id -> GPUView
+  frameStart: null, // the input event the next frame answers
+  drawn: 0,
 };
 
 // --- status, errors, busy ---------------------------------------------------------------------------
@@ -68,23 +84,29 @@ onActivity((n, label, fraction) => {
 
 // --- building the controls --------------------------------------------------------------------------
 
+function view(id, kind = "relight") {
+  if (!state.views.has(id)) state.views.set(id, new GPUView($(id), kind));
+  return state.views.get(id);
+}
+
 function buildPanels() {
   const holder = $("panels");
   const kept = [...holder.querySelectorAll("select")].map((s) => s.value);
   const n = Number($("panel-count").value);
+  for (const id of [...state.views.keys()]) if (id.startsWith("panel-")) state.views.delete(id);
   holder.textContent = "";
   const methods = state.methods.map((m) => [m.name, `${m.name} (${m.needs})`]);
   for (let i = 0; i < n; i += 1) {
     const figure = document.createElement("figure");
     figure.className = "panel";
+    figure.id = `panel-${i}-figure`;
     figure.innerHTML = `<div class="panel-head"><label for="panel-${i}-method">Panel ${i + 1}</label>
       <select id="panel-${i}-method"></select></div>
       <canvas id="panel-${i}" role="img"></canvas>`;
     holder.append(figure);
     options($(`panel-${i}-method`), methods, kept[i] || DEFAULT_METHODS[i]);
-    $(`panel-${i}-method`).addEventListener("change", schedule);
+    $(`panel-${i}-method`).addEventListener("change", () => changed());
   }
-  for (const id of state.drawn.keys()) if (id.startsWith("panel-") && Number(id.slice(6)) >= n) state.drawn.delete(id);
   const panels = [...Array(n).keys()].map((i) => [String(i), `panel ${i + 1}`]);
   const pick = (id, fallback) => {
     const old = $(id).value;
@@ -127,9 +149,14 @@ function panelParams(which) {
   return which === "original" ? relightParams("original") : relightParams(panelMethod(Number(which)));
 }
 
-// The display of every preview: the proxy is already the chosen layer at the chosen size.
-function displayParams() {
-  return { preview: $("preview-size").value, exposure: numberText($("exposure").value), view: $("view").value };
+// The plan the GPU needs for a method: on the texture's pixels (scene-linear Rec.709), and for the
+// bilinear method without α or blend (the GPU applies those).
+function planQuery(method) {
+  const p = relightParams(method);
+  delete p.alpha;
+  delete p.blend;
+  p.input_space = TEXTURE_SPACE;
+  return p;
 }
 
 function selectedLayer() {
@@ -146,131 +173,321 @@ function updateCommand() {
   $("command").value = applyCommand(input, relitName(input), exportParams());
 }
 
-// --- previews ---------------------------------------------------------------------------------------
+// --- what the page asks the service for, once per key -------------------------------------------------
 
-async function drawTo(id, path, params, after) {
-  const key = path + JSON.stringify(params);
-  if (state.drawn.get(id) === key) return;
-  state.pending.get(id)?.abort();
-  const control = new AbortController();
-  state.pending.set(id, control);
+const keyOf = (path, params) => path + JSON.stringify(params);
+
+// `fetcher(signal)` once per key; keys not wanted any more are dropped while they wait for a place.
+// Only fetchWanted asks (state.fetching): a frame drawn during a drag uses what is already here.
+function need(key, fetcher, store) {
+  state.wanted.add(key);
+  if (store.has(key)) return store.get(key);
+  if (state.fetching && !state.pending.has(key)) {
+    const control = new AbortController();
+    const promise = fetcher(control.signal)
+      .then((value) => {
+        store.set(key, value);
+        if (store.size > 24) store.delete(store.keys().next().value); // bounded: the oldest go
+        return value;
+      })
+      .finally(() => state.pending.delete(key));
+    state.pending.set(key, { promise, control });
+  }
+  return null;
+}
+
+function dropUnwanted() {
+  for (const [key, { control }] of state.pending) if (!state.wanted.has(key)) control.abort();
+}
+
+async function grid(path, params, label, signal) {
+  const answer = await call("GET", path, { params, as: "arraybuffer", label, signal });
+  return { grid: parseGrid(answer.data), headers: answer.headers };
+}
+
+// The panels' box in device pixels: what the proxy is fetched at (not more: the GPU draws at that size).
+function panelBox() {
+  const forced = new URLSearchParams(location.search).get("proxy"); // WxH: the benchmark's 2 MP proxy
+  if (forced && /^\d+x\d+$/.test(forced)) return forced.split("x").map(Number);
+  const canvas = $("panel-0");
+  const dpr = window.devicePixelRatio || 1;
+  const rect = canvas.getBoundingClientRect();
+  const round = (v) => Math.max(64, Math.ceil((v * dpr) / 32) * 32); // small resizes keep the proxy
+  return [round(rect.width), round(rect.height)];
+}
+
+function proxyParams() {
+  const { part, layer } = selectedLayer();
+  const [width, height] = panelBox();
+  const p = { part, layer, width, height };
+  if ($("input-space").value) p.input_space = $("input-space").value;
+  return p;
+}
+
+// --- a panel's relight, for the GPU -------------------------------------------------------------------
+
+function controlOf() {
+  const mode = $("control-mode").value;
+  if (mode === "alpha") return { control: 1, alpha: ["r", "g", "b"].map((c) => Number($(`alpha-${c}`).value)) };
+  if (mode === "blend") return { control: 2, blend: Number($("blend").value) };
+  return { control: 0 };
+}
+
+// {relight, image} of what `which` ("original" or a panel index) shows, or null while it is not known.
+function panelSource(which) {
+  if (which === "original") return { relight: IDENTITY, image: "proxy" };
+  const i = Number(which);
+  const method = panelMethod(i);
+  const plan = need(keyOf("/v1/plan", planQuery(method)), (signal) => fetchPlan(planQuery(method), signal), state.plans);
+  if (!plan) return null;
+  if (plan.K && method === "bilinear") {
+    const relight = {
+      mode: 1,
+      K: plan.K,
+      ...controlOf(),
+      lightOld: plan.from.rgb,
+      lightNew: plan.to.rgb,
+      toWorking: plan.to_working,
+      fromWorking: plan.from_working,
+      threshold: plan.threshold,
+    };
+    return { relight, image: "proxy", plan };
+  }
+  if (plan.pixel_matrix) return { relight: { mode: 0, matrix: plan.pixel_matrix }, image: "proxy", plan };
+  // a per-pixel method: the service relights its kept copy of the image
+  if (!state.image || !state.proxy) return null;
+  const params = { ...proxyParams(), ...relightParams(method) };
+  const path = `/v1/images/${state.image.id}/proxy`;
+  const relit = need(keyOf(path, params), (signal) => fetchImageGrid(path, params, `Relighting (${method})`, signal), state.relit);
+  if (!relit) return null;
+  return { relight: IDENTITY, image: `relit:${keyOf(path, params)}`, grid: relit.grid, plan, served: true };
+}
+
+function fetchPlan(params, signal) {
+  return call("GET", "/v1/plan", { params, label: "Planning", signal }).then((a) => a.data);
+}
+
+// A grid made from the kept image; an image the service no longer keeps is sent again, once.
+async function fetchImageGrid(path, params, label, signal) {
   try {
-    const answer = await call("POST", path, {
-      params,
-      body: state.proxy,
-      as: "blob",
-      signal: control.signal,
-      label: "Relighting the previews",
-    });
-    const bitmap = await createImageBitmap(answer.data, { colorSpaceConversion: "none", premultiplyAlpha: "none" });
-    const canvas = $(id);
-    if (canvas) {
-      canvas.width = bitmap.width;
-      canvas.height = bitmap.height;
-      canvas.getContext("2d").drawImage(bitmap, 0, 0);
-      canvas.dataset.query = JSON.stringify(params); // what it shows, for whoever checks it
-    }
-    state.bitmaps.set(id, bitmap);
-    state.drawn.set(id, key);
-    if (after) after(answer.headers);
+    return await grid(path, params, label, signal);
   } catch (error) {
-    state.drawn.delete(id);
-    throw error;
-  } finally {
-    if (state.pending.get(id) === control) state.pending.delete(id);
+    if (error.status !== 404 || !state.file) throw error;
+    await keepImage(state.file, state.fileName);
+    return grid(`/v1/images/${state.image.id}/proxy`, params, label, signal);
   }
 }
 
-function deltaParams() {
-  const a = panelParams($("delta-a").value);
-  const b = panelParams($("delta-b").value);
-  const p = { from: a.from, to: a.to, space: a.space, input_space: a.input_space };
-  for (const name of ["method", "coefficients", "alpha", "blend"]) {
-    p[name] = a[name];
-    p["b_" + name] = b[name];
-  }
-  return { ...p, ...displayParams(), top: $("delta-top").value };
+function textures(gpu, source) {
+  gpu.setTexture("proxy", state.proxy.grid);
+  if (source.grid) gpu.setTexture(source.image, source.grid);
 }
 
-function drawDelta() {
-  const name = (v) => (v === "original" ? "the original" : `panel ${Number(v) + 1} (${panelMethod(Number(v))})`);
-  return drawTo("delta", "/v1/preview/delta", deltaParams(), (headers) => {
-    const stats = Object.fromEntries(
-      (headers("X-Relight-DeltaE") || "").split(" ").map((kv) => kv.split("=")).filter((kv) => kv.length === 2),
-    );
-    const f = (v) => Number(v).toFixed(2);
-    $("delta-stats").textContent =
-      `ΔE00 ${name($("delta-a").value)} against ${name($("delta-b").value)}: mean ${f(stats.mean)}, ` +
-      `95% ${f(stats.p95)}, max ${f(stats.max)} (white at ${$("delta-top").value})`;
+// --- drawing ------------------------------------------------------------------------------------------
+
+// Every input event marks the start of the frame that answers it; the frame is drawn at the next
+// animation frame, and measured (`relight-frame`) once the GPU has finished it.
+function changed() {
+  if (state.frameStart === null) state.frameStart = performance.mark("relight-input").startTime;
+  scheduleRequests();
+  requestFrame();
+}
+
+let frameRequested = false;
+function requestFrame() {
+  if (frameRequested) return;
+  frameRequested = true;
+  requestAnimationFrame(() => {
+    frameRequested = false;
+    try {
+      drawAll();
+    } catch (error) {
+      showError(error);
+    }
   });
 }
 
-function drawWipe() {
-  const left = state.bitmaps.get("original");
-  const right = state.bitmaps.get(`panel-${$("wipe-panel").value}`);
-  const canvas = $("wipe");
-  if (!left || !right) return;
-  const { width, height } = left;
-  canvas.width = width;
-  canvas.height = height;
-  const x = Math.round((width * Number($("wipe-position").value)) / 100);
-  const ctx = canvas.getContext("2d");
-  ctx.drawImage(left, 0, 0);
-  if (x < width) ctx.drawImage(right, x, 0, width - x, height, x, 0, width - x, height);
-  ctx.fillStyle = "#fff";
-  ctx.fillRect(Math.min(x, width - 1), 0, 1, height);
+function fitted(grid, box) {
+  const scale = Math.min(1, box[0] / grid.width, box[1] / grid.height);
+  return [Math.max(1, Math.round(grid.width * scale)), Math.max(1, Math.round(grid.height * scale))];
 }
 
-async function updatePlan() {
-  const params = exportParams();
-  if (!params.input_space && state.info) params.input_space = state.info.colour_space;
-  const key = JSON.stringify(params);
-  if (key === state.planKey) return;
-  const { data } = await call("GET", "/v1/plan", { params, label: "Planning" });
-  state.planKey = key;
-  const rows = (m) => m.map((r) => r.map((v) => v.toFixed(6).padStart(10)).join(" ")).join("\n");
-  const lines = [
-    `panel ${Number($("export-panel").value) + 1}: ${data.summary}`,
-    `${data.from.name} → ${data.to.name}, working space ${data.working_space}`,
-  ];
-  if (data.matrix) lines.push("out = M @ in (working space):", rows(data.matrix));
-  if (data.pixel_matrix && JSON.stringify(data.pixel_matrix) !== JSON.stringify(data.matrix)) {
-    lines.push(`on the file's pixels (${data.input_space}):`, rows(data.pixel_matrix));
+function deviceBox(canvas) {
+  const dpr = window.devicePixelRatio || 1;
+  const rect = canvas.getBoundingClientRect();
+  return [Math.max(1, Math.round(rect.width * dpr)), Math.max(1, Math.round(rect.height * dpr))];
+}
+
+function size(canvas, grid) {
+  const [w, h] = fitted(grid, deviceBox(canvas));
+  if (canvas.width !== w || canvas.height !== h) {
+    canvas.width = w;
+    canvas.height = h;
   }
-  if (!data.matrix) lines.push("(a per-pixel method: no single matrix)");
-  for (const w of data.warnings) lines.push("warning: " + w);
+  return [w, h];
+}
+
+function displayOf() {
+  const name = $("view").value;
+  if (name === "srgb") return "srgb";
+  const lut = state.luts.get(name);
+  return lut ? "lut" : null;
+}
+
+function drawAll() {
+  const start = state.frameStart;
+  state.frameStart = null;
+  updateCommand();
+  labelPanels();
+  updateMatrix();
+  const problem = transferProblem(controlOf(), state.plans.get(keyOf("/v1/plan", planQuery("bilinear"))));
+  if (problem) showError(new ServiceError(problem));
+  if (!state.proxy) return;
+  const display = displayOf();
+  if (!display) return; // the view's LUT is on its way
+  const gain = 2 ** Number($("exposure").value);
+  const lut = state.luts.get($("view").value);
+  const drawn = [];
+  const n = Number($("panel-count").value);
+  for (let i = 0; i < n; i += 1) {
+    const source = panelSource(String(i));
+    $(`panel-${i}-figure`).classList.toggle("served", !!source?.served);
+    if (!source || (problem && panelMethod(i) === "bilinear")) continue;
+    const gpu = view(`panel-${i}`);
+    textures(gpu, source);
+    gpu.setTexture("lut", lut?.grid || null);
+    const [w, h] = size($(`panel-${i}`), state.proxy.grid);
+    gpu.draw({ relight: source.relight, image: source.image, gain, display }, w, h);
+    $(`panel-${i}`).dataset.query = JSON.stringify(relightParams(panelMethod(i)));
+    drawn.push(gpu);
+  }
+  const wipe = panelSource($("wipe-panel").value);
+  if (wipe) {
+    const gpu = view("wipe");
+    textures(gpu, wipe);
+    gpu.setTexture("lut", lut?.grid || null);
+    const [w, h] = size($("wipe"), state.proxy.grid);
+    const split = Number($("wipe-position").value) / 100;
+    gpu.draw({ relight: wipe.relight, image: wipe.image, original: "proxy", gain, display, split }, w, h);
+    drawn.push(gpu);
+  }
+  const delta = deltaFrame(gain);
+  if (delta) {
+    const gpu = view("delta", "delta");
+    for (const s of delta.sources) textures(gpu, s);
+    const [w, h] = size($("delta"), state.proxy.grid);
+    gpu.draw(delta.frame, w, h);
+    $("delta").dataset.query = JSON.stringify(delta.query);
+    drawn.push(gpu);
+    scheduleStats();
+  }
+  for (const gpu of drawn) gpu.finish();
+  state.drawn += 1;
+  document.body.dataset.frames = String(state.drawn);
+  if (start !== null && drawn.length) {
+    performance.measure("relight-frame", { start, end: performance.now(), detail: { panels: drawn.length } });
+    performance.clearMarks("relight-input");
+  }
+}
+
+function deltaFrame(gain) {
+  const a = panelSource($("delta-a").value);
+  const b = panelSource($("delta-b").value);
+  if (!a || !b) return null;
+  const top = Number($("delta-top").value);
+  const frame = { a: a.relight, b: b.relight, imageA: a.image, imageB: b.image, gain, top };
+  const query = { a: panelParams($("delta-a").value), b: panelParams($("delta-b").value), top };
+  return { frame, sources: [a, b], query };
+}
+
+// The ΔE00 statistics: read back from a float target once the controls rest (not every frame of a drag).
+let statsTimer = null;
+function scheduleStats() {
+  clearTimeout(statsTimer);
+  statsTimer = setTimeout(() => {
+    const delta = deltaFrame(2 ** Number($("exposure").value));
+    if (!delta || !state.proxy) return;
+    const gpu = view("delta", "delta");
+    for (const s of delta.sources) textures(gpu, s);
+    const [w, h] = size($("delta"), state.proxy.grid);
+    const values = gpu.read({ ...delta.frame, values: true }, w, h);
+    const de = new Float32Array(w * h);
+    for (let i = 0; i < de.length; i += 1) de[i] = values[4 * i];
+    let sum = 0;
+    for (const v of de) sum += v;
+    const sorted = de.slice().sort();
+    const p95 = sorted[Math.min(sorted.length - 1, Math.floor(0.95 * (sorted.length - 1)))];
+    const name = (v) => (v === "original" ? "the original" : `panel ${Number(v) + 1} (${panelMethod(Number(v))})`);
+    const f = (v) => Number(v).toFixed(2);
+    $("delta-stats").textContent =
+      `ΔE00 ${name($("delta-a").value)} against ${name($("delta-b").value)}: mean ${f(sum / de.length)}, ` +
+      `95% ${f(p95)}, max ${f(sorted[sorted.length - 1])} (white at ${$("delta-top").value})`;
+  }, QUIET_MS);
+}
+
+function updateMatrix() {
+  const i = Number($("export-panel").value);
+  const plan = state.plans.get(keyOf("/v1/plan", planQuery(panelMethod(i))));
+  if (!plan) return;
+  const rows = (m) => m.map((r) => r.map((v) => v.toFixed(6).padStart(10)).join(" ")).join("\n");
+  const bilinear = plan.K && panelMethod(i) === "bilinear";
+  const matrix = bilinear ? bilinearMatrix(plan, controlOf()) : plan.matrix;
+  const lines = [
+    `panel ${i + 1}: ${plan.summary}`,
+    `${plan.from.name} → ${plan.to.name}, working space ${plan.working_space}`,
+  ];
+  if (bilinear && controlOf().control) lines.push(`control: ${relightParams("bilinear").alpha ? "α " + relightParams("bilinear").alpha : "blend " + relightParams("bilinear").blend}`);
+  if (matrix) lines.push("out = M @ in (working space):", rows(matrix));
+  else lines.push("(a per-pixel method: no single matrix; relit by the service)");
+  for (const w of plan.warnings) lines.push("warning: " + w);
   $("matrix").textContent = lines.join("\n");
 }
 
-async function render() {
-  updateCommand();
-  labelPanels();
-  const jobs = [updatePlan()];
-  if (state.proxy) {
-    const display = displayParams();
-    jobs.push(drawTo("original", "/v1/preview", { ...relightParams("original"), ...display }));
-    const n = Number($("panel-count").value);
-    for (let i = 0; i < n; i += 1) {
-      jobs.push(drawTo(`panel-${i}`, "/v1/preview", { ...relightParams(panelMethod(i)), ...display }));
-    }
-    jobs.push(drawDelta());
-  }
-  const results = await Promise.allSettled(jobs);
-  const failed = results.find((r) => r.status === "rejected" && r.reason?.name !== "AbortError");
-  drawWipe();
-  if (failed) throw failed.reason;
+// --- requests: once the controls rest ----------------------------------------------------------------
+
+let requestTimer = null;
+function scheduleRequests() {
+  if (!requestTimer) busy(+1);
+  clearTimeout(requestTimer);
+  requestTimer = setTimeout(() => {
+    requestTimer = null;
+    track(fetchWanted());
+    busy(-1);
+  }, QUIET_MS);
 }
 
-let timer = null;
-function schedule() {
-  if (!timer) busy(+1);
-  clearTimeout(timer);
-  timer = setTimeout(() => {
-    timer = null;
-    clearError();
-    track(render());
-    busy(-1);
-  }, 150);
+// Ask for what the screen needs now (plans, relit proxies, the view's LUT); drop what waits and is stale.
+// A per-pixel panel needs its plan first, then its pixels: a few rounds.
+async function fetchWanted() {
+  const start = performance.now();
+  for (let round = 0; round < 3; round += 1) {
+    state.wanted = new Set();
+    state.fetching = true;
+    try {
+      const n = Number($("panel-count").value);
+      for (let i = 0; i < n; i += 1) panelSource(String(i));
+      for (const id of ["export-panel", "wipe-panel", "delta-a", "delta-b"]) panelSource($(id).value);
+      const name = $("view").value;
+      if (name !== "srgb") need(`lut:${name}`, (signal) => fetchLut(name, signal), state.luts);
+    } finally {
+      state.fetching = false;
+    }
+    dropUnwanted();
+    const waiting = [...state.pending.values()].map((p) => p.promise);
+    if (!waiting.length) return;
+    const results = await Promise.allSettled(waiting);
+    if (state.frameStart === null) state.frameStart = start; // the frame that shows the service's answers
+    requestFrame();
+    const failed = results.find((r) => r.status === "rejected" && r.reason?.name !== "AbortError");
+    if (failed) throw failed.reason;
+  }
+}
+
+async function fetchLut(name, signal) {
+  const { grid: lut, headers } = await grid("/v1/view-lut", { view: name }, "Baking the view", signal);
+  const error = headers("X-Relight-LUT-Error") || "";
+  $("view-note").textContent = `${name}: a ${lut.width}³ LUT of the service's OCIO view; its error ${error} (of 255)`;
+  return { grid: lut, error };
 }
 
 // --- loading ----------------------------------------------------------------------------------------
@@ -299,6 +516,7 @@ function showInfo(info) {
     const copied = data.length ? `; copied unchanged: ${data.join(", ")}` : "";
     row(`Part ${part.index}${name}`, `${part.width}×${part.height}, ${part.channels.join(" ")} (${types}); layers: ${groups}${copied}`);
   }
+  if (state.proxy) row("On the GPU", `${state.proxy.grid.width}×${state.proxy.grid.height} half floats, scene-linear Rec.709`);
   $("input-space").options[0].textContent = `as detected (${info.colour_space})`;
 }
 
@@ -314,22 +532,27 @@ function fillLayers(info) {
   $("layer").disabled = layers.length < 2;
 }
 
-// The layer shown, downscaled by the service: what every preview is made from.
-async function makeProxy(file = state.file) {
-  const { part, layer } = selectedLayer();
-  const { data } = await call("POST", "/v1/proxy", {
-    params: { part, layer, preview: $("preview-size").value },
-    body: file,
-    as: "blob",
-    label: "Downscaling for the previews",
-  });
+async function keepImage(file, name) {
+  const { data } = await call("POST", "/v1/images", { body: file, label: `Sending ${name} (once)` });
+  state.image = { id: data.id, info: data.info };
   return data;
 }
 
+// The layer shown, fitted to the panels: what every panel is drawn from.
+async function fetchProxy() {
+  const params = proxyParams();
+  const key = JSON.stringify(params);
+  if (state.proxy && state.proxy.key === key) return;
+  const { grid: proxy } = await fetchImageGrid(`/v1/images/${state.image.id}/proxy`, params, "Fetching the proxy");
+  state.proxy = { key, grid: proxy };
+  state.relit.clear();
+}
+
 async function useProxy() {
-  state.proxy = await makeProxy();
-  state.drawn.clear();
-  await render();
+  if (!state.image) return;
+  await fetchProxy();
+  if (state.info) showInfo(state.info);
+  changed();
 }
 
 // A new image replaces the one shown only once the service has read it: a file it refuses leaves the
@@ -340,22 +563,20 @@ async function loadFile(file, name) {
   if (limit && file.size > limit) {
     throw new ServiceError(`${name} is ${megabytes(file.size)}: over the service's limit of ${megabytes(limit)} per file`);
   }
-  const { data: info } = await call("POST", "/v1/info", { body: file, label: `Reading ${name}` });
-  const layers = $("layer").innerHTML;
-  const previous = $("layer").value;
-  fillLayers(info);
-  let proxy;
+  const before = { image: state.image, layers: $("layer").innerHTML, layer: $("layer").value };
   try {
-    proxy = await makeProxy(file);
+    const data = await keepImage(file, name);
+    fillLayers(data.info);
+    Object.assign(state, { file, fileName: name, info: data.info, proxy: null });
+    await fetchProxy();
   } catch (error) {
-    $("layer").innerHTML = layers;
-    $("layer").value = previous;
+    state.image = before.image;
+    $("layer").innerHTML = before.layers;
+    $("layer").value = before.layer;
     throw error;
   }
-  Object.assign(state, { file, fileName: name, info, proxy, planKey: "" });
-  state.drawn.clear();
-  showInfo(info);
-  await render();
+  showInfo(state.info);
+  changed();
 }
 
 async function loadExample() {
@@ -432,29 +653,38 @@ function wire() {
     for (const part of ["kind", "r", "g", "b", "name", "cct"]) {
       on(`${which}-${part}`, "input", () => {
         showLight(which);
-        schedule();
+        changed();
       });
     }
     showLight(which);
   }
-  for (const id of ["space", "coefficients", "input-space", "exposure", "view", "delta-a", "delta-b", "delta-top"]) {
-    on(id, "input", schedule);
+  for (const id of ["space", "coefficients", "exposure", "view", "delta-a", "delta-b", "delta-top", "export-panel"]) {
+    on(id, "input", () => (clearError(), sliderText(), changed()));
   }
-  on("export-panel", "input", schedule);
-  for (const id of ["alpha-r", "alpha-g", "alpha-b", "blend"]) on(id, "input", () => (sliderText(), schedule()));
+  for (const id of ["alpha-r", "alpha-g", "alpha-b", "blend", "wipe-position", "wipe-panel"]) {
+    on(id, "input", () => (sliderText(), changed()));
+  }
   on("control-mode", "input", () => track(changeMode()));
-  on("exposure", "input", sliderText);
+  on("input-space", "input", () => track(useProxy()));
   on("layer", "input", () => track(useProxy()));
-  on("preview-size", "input", () => state.file && track(useProxy()));
-  on("panel-count", "input", () => (buildPanels(), schedule()));
-  on("wipe-panel", "input", drawWipe);
-  on("wipe-position", "input", drawWipe);
+  on("panel-count", "input", () => (buildPanels(), changed(), resized()));
   on("download-relit", "click", () => track(downloadRelit()));
   on("download-clf", "click", () => track(downloadLook("clf")));
   on("download-lmt", "click", () => track(downloadLook("lmt")));
   on("download-ocioz", "click", () => track(downloadLook("ocioz")));
   on("copy-command", "click", () => track(copyCommand()));
+  new ResizeObserver(resized).observe($("panels"));
   sliderText();
+}
+
+// A new panel size: the proxy follows once the layout rests (small changes keep it: panelBox rounds).
+let resizeTimer = null;
+function resized() {
+  clearTimeout(resizeTimer);
+  resizeTimer = setTimeout(() => {
+    requestFrame();
+    if (state.image && state.proxy && state.proxy.key !== JSON.stringify(proxyParams())) track(useProxy());
+  }, 250);
 }
 
 function sliderText() {
@@ -462,6 +692,7 @@ function sliderText() {
   $("blend-value").textContent = numberText($("blend").value);
   const ev = Number($("exposure").value);
   $("exposure-value").textContent = `${ev > 0 ? "+" : ""}${numberText(ev)} stops`;
+  if ($("view").value === "srgb") $("view-note").textContent = "sRGB: exposure, clip to [0, 1], the sRGB encoding (on the GPU)";
 }
 
 // Entering the α control starts from the coefficients' own transfer (1 - k^i_ii), rounded to the slider.
@@ -470,16 +701,18 @@ async function changeMode() {
   $("alpha-controls").hidden = mode !== "alpha";
   $("blend-controls").hidden = mode !== "blend";
   if (mode === "alpha") {
-    const params = { ...relightParams("bilinear"), method: "bilinear" };
-    delete params.alpha;
-    const { data } = await call("GET", "/v1/plan", { params, label: "Reading the coefficients" });
+    const params = planQuery("bilinear");
+    const key = keyOf("/v1/plan", params);
+    const data = state.plans.get(key) || (await fetchPlan(params));
+    state.plans.set(key, data);
     ["r", "g", "b"].forEach((c, i) => ($(`alpha-${c}`).value = data.native_alpha[i].toFixed(3)));
     $("alpha-note").textContent =
       `Native α of ${data.coefficients}: ${data.native_alpha.map((v) => numberText(v)).join(", ")}. ` +
       "α = 0: the classical product for that channel.";
     sliderText();
   }
-  schedule();
+  clearError();
+  changed();
 }
 
 async function connect() {
@@ -501,8 +734,28 @@ async function connect() {
   }
   buildPanels();
   say(state.file ? "Ready" : "Open an image, or load the example");
-  await render();
+  sliderText();
+  changed();
 }
+
+// For checks and benchmarks (server/tests/test_page_browser.py, benchmarks/bench_page.py): what a panel
+// shows, drawn into a float target at the proxy's own size, before (display "linear") or after display.
+window.relightPage = {
+  state,
+  read(which, display = "linear") {
+    const source = panelSource(String(which));
+    if (!source || !state.proxy) return null;
+    const gpu = which === "original" ? view("wipe") : view(`panel-${which}`);
+    textures(gpu, source);
+    const { width, height } = state.proxy.grid;
+    const gain = 2 ** Number($("exposure").value);
+    const values = gpu.read({ relight: source.relight, image: source.image, gain, display }, width, height);
+    const bytes = new Uint8Array(values.buffer);
+    let text = "";
+    for (let i = 0; i < bytes.length; i += 32768) text += String.fromCharCode(...bytes.subarray(i, i + 32768));
+    return { width, height, data: btoa(text) };
+  },
+};
 
 async function main() {
   document.body.dataset.busy = "0";

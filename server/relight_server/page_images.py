@@ -1,0 +1,183 @@
+"""The page's GPU endpoints: an image uploaded once and named by its content id, and the half-float data the
+page's WebGL2 renderer draws from (format: :mod:`relight_server.gpu_data`).
+
+- ``POST /v1/images``: the image as the body, kept by the service (:mod:`relight_server.image_store`);
+  answers its ``id`` (SHA-256 of the bytes) and what ``POST /v1/info`` says of it;
+- ``GET /v1/images/{id}/proxy``: a layer fitted into ``width`` × ``height`` (the panel, in device pixels),
+  scene-linear Rec.709 half floats; with a relight (``method`` and the lights), relit by the service first:
+  what the page shows for the per-pixel methods, whose relight is not one matrix;
+- ``GET /v1/view-lut``: one of the config's views baked to a 3D LUT, its measured error in
+  ``X-Relight-LUT-Error``.
+
+Each goes through the service's admission, deadline and workers like the page's other endpoints.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Query, Request
+from fastapi.responses import FileResponse
+from starlette.background import BackgroundTask
+
+from . import gpu_data, image_store, page, preview_jobs
+from .problems import Problem, openapi_responses
+from .uploads import Upload, receive_image
+
+router = APIRouter()
+
+#: The cache's bounds, from the environment (the service's Limits do not hold them yet).
+CACHE_ENV = {
+    "cap_mb": "RELIGHT_SERVER_PAGE_CACHE_MB",
+    "ttl_s": "RELIGHT_SERVER_PAGE_CACHE_TTL_S",
+    "per_client": "RELIGHT_SERVER_PAGE_CACHE_PER_CLIENT",
+}
+CACHE_DEFAULTS = {"cap_mb": 1024.0, "ttl_s": 1800.0, "per_client": 4}
+SIDE_MAX = 8192  # a panel's width or height in device pixels
+
+ImageId = Annotated[str, Path(max_length=64, description="the image's id: the SHA-256 of its bytes (hex)")]
+Side = Annotated[int, Query(ge=1, le=SIDE_MAX, description="the panel's size in device pixels")]
+_BINARY = {200: {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}}
+
+
+def cache_settings(environ=None) -> dict:
+    """The cache's bounds: the environment's, else the defaults; a ValueError names a bad one."""
+    environ = os.environ if environ is None else environ
+    out = dict(CACHE_DEFAULTS)
+    for name, env in CACHE_ENV.items():
+        text = environ.get(env, "").strip()
+        if text:
+            try:
+                value = float(text) if name != "per_client" else int(text)
+            except ValueError:
+                raise ValueError(f"{env}: {text!r} is not a number") from None
+            if value <= 0:
+                raise ValueError(f"{env}: {text!r} must be positive")
+            out[name] = value
+    return out
+
+
+def store(request: Request) -> image_store.ImageStore:
+    """The app's image store, made on first use in the service's private folder."""
+    state = request.app.state
+    if getattr(state, "image_store", None) is None:
+        settings = cache_settings()
+        state.image_store = image_store.ImageStore(
+            os.path.join(request.app.state.service.root, "images"),
+            cap_bytes=int(settings["cap_mb"] * 1024 * 1024),
+            ttl_s=settings["ttl_s"],
+            per_client=int(settings["per_client"]),
+        )
+    return state.image_store
+
+
+def _file_answer(path: str, folder: Upload, headers: dict) -> FileResponse:
+    return FileResponse(
+        path,
+        media_type="application/octet-stream",
+        headers={"Cache-Control": "private, max-age=300", **headers},
+        background=BackgroundTask(folder.remove),
+    )
+
+
+@router.post(
+    "/v1/images",
+    summary="Keep an image for the page: its content id, and what /v1/info says of it",
+    description="The image is kept under the SHA-256 of its bytes for later /v1/images/{id} requests, in a "
+    "cache bounded by total size, idle time and images per client; an id no longer kept answers not-found.",
+    responses=openapi_responses(*page.IMAGE_ERRORS),
+    openapi_extra={"requestBody": page._IMAGE_BODY},
+)
+async def put_image(request: Request) -> dict:
+    service = page._service(request)
+    service.authorise(request)
+    deadline = time.monotonic() + service.limits.timeout_s
+    images = store(request)
+    with service.workers.admit():
+        upload = Upload(service.root)
+        try:
+            await receive_image(request, upload, service.limits, deadline)
+            info = await service.workers.run(preview_jobs.info_job, upload.source, upload.format, deadline=deadline)
+            image_id = await page._in_thread(image_store.content_id, upload.source)
+            entry = images.put(upload.source, image_id, upload.format, image_store.client_of(request), info)
+        finally:
+            upload.remove()
+    return {"id": entry.id, "bytes": entry.size, **images.settings(), "info": entry.info}
+
+
+@router.get(
+    "/v1/images/{image_id}/proxy",
+    summary="A kept image's layer for the page's GPU: scene-linear Rec.709 half floats",
+    description="The layer fitted into width × height (never enlarged), converted from the file's colour space "
+    "to scene-linear Rec.709 and sent as half floats (format: docs/server.md). With `method` (not `original`) "
+    "the service relights it first, as /v1/preview does.",
+    responses={**_BINARY, **openapi_responses("not-found", *page.IMAGE_ERRORS)},
+    response_class=FileResponse,
+)
+async def get_proxy(
+    request: Request,
+    image_id: ImageId,
+    width: Side,
+    height: Side,
+    part: page.Part = 0,
+    layer: page.Layer = "",
+    source: Annotated[str | None, Query(alias="from", max_length=200)] = None,
+    target: Annotated[str | None, Query(alias="to", max_length=200)] = None,
+    space: page.Text = "lin_rec709",
+    method: page.Method = preview_jobs.ORIGINAL,
+    input_space: page.OptionalText = None,
+    coefficients: page.OptionalText = None,
+    alpha: page.OptionalText = None,
+    blend: page.Blend = None,
+):
+    service = page._service(request)
+    service.authorise(request)
+    deadline = time.monotonic() + service.limits.timeout_s
+    relight = None
+    if method != preview_jobs.ORIGINAL:
+        if source is None or target is None:
+            raise Problem("bad-parameter", "a relit proxy needs from and to")
+        args = (source, target, space, method, input_space, coefficients, alpha, blend)
+        relight = await page._in_thread(page.checked_request, *args)
+    folder = Upload(service.root)
+    try:
+        with service.workers.admit(), store(request).use(image_id) as entry:
+            out = os.path.join(folder.folder, "proxy.bin")
+            args = (entry.path, entry.format, out, part, layer, width, height, relight, input_space)
+            result = await service.workers.run(gpu_data.proxy_job, *args, deadline=deadline)
+    except BaseException:
+        folder.remove()
+        raise
+    return _file_answer(out, folder, page._size_headers(result))
+
+
+@router.get(
+    "/v1/view-lut",
+    summary="A view of the config baked to a 3D LUT for the page's GPU",
+    description="The default display's `view` on a size³ grid of a log2 shaper of scene-linear Rec.709 "
+    "(format: docs/server.md); X-Relight-LUT-Error: its largest and 99th-percentile error against OCIO on "
+    "samples off the grid, in display code values of 255.",
+    responses={**_BINARY, **openapi_responses("bad-parameter", "unknown-name", "unauthorized", "overloaded")},
+    response_class=FileResponse,
+)
+async def view_lut(request: Request, view: page.View, size: Annotated[int, Query()] = 65):
+    service = page._service(request)
+    service.authorise(request)
+    if size not in gpu_data.LUT_SIZES:
+        raise Problem("bad-parameter", f"size {size}: one of {', '.join(map(str, gpu_data.LUT_SIZES))}")
+    if view == preview_jobs.PLAIN_VIEW:
+        raise Problem("bad-parameter", "view srgb is drawn by the page itself (clip, sRGB encoding): no LUT")
+    await page._in_thread(page._check_view, view)
+    deadline = time.monotonic() + service.limits.timeout_s
+    folder = Upload(service.root)
+    try:
+        out = os.path.join(folder.folder, "lut.bin")
+        with service.workers.admit():
+            result = await service.workers.run(gpu_data.view_lut_job, out, view, size, deadline=deadline)
+    except BaseException:
+        folder.remove()
+        raise
+    error = f"max={result['max']:.3g} p99={result['p99']:.3g}"
+    return _file_answer(out, folder, {"X-Relight-LUT-Error": error})

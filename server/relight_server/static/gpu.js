@@ -1,0 +1,406 @@
+// The page's renderer: WebGL2, one context per canvas. A panel is the proxy (scene-linear Rec.709 half
+// floats from the service, in an RGB16F texture) relit in a fragment shader, ×2^exposure and encoded for
+// display (sRGB, or a view of the config baked to a 3D LUT by the service). The relight of a matrix method
+// is the plan's 3x3; the bilinear method's is evaluated here from its 27 coefficients: the paper's transfer
+// control (section 6) on the coefficients, c ⊘ old with ⊘'s regularisation policy, then ⊗ new (section
+// 4.3: one matrix per constant light), so that α and the blend need nothing from the service.
+// The ΔE00 map of two panels is a shader too (CIELAB, D65 white, CIEDE2000, the example sheet's ramp).
+
+const VERTEX_COMMON = `#version 300 es
+precision highp float;
+precision highp int;
+// one panel's relight, as the page's state gives it
+struct Relight {
+  int mode;          // 0: a 3x3 on the pixels (matrix); 1: bilinear, evaluated here
+  mat3 matrix;       // mode 0
+  vec3 K[9];         // mode 1: K[3e + c] = (k^c_{e,0}, k^c_{e,1}, k^c_{e,2}): row c of the paper's K_e
+  int control;       // 0: the coefficients as they are; 1: transfer α per channel; 2: blend t
+  vec3 alpha;
+  float blend;
+  vec3 lightOld, lightNew;  // r,g,b in the working space
+  mat3 toWorking, fromWorking;
+  float threshold;   // ⊘: below this conditioning the quotient is regularised (relight.operators)
+};
+
+// The operator matrix sum_e a_e K_e (eq. 7) of coefficients k, as a GLSL matrix (columns).
+mat3 operatorMatrix(vec3 a, vec3 k[9]) {
+  vec3 rows[3];
+  for (int c = 0; c < 3; c++) rows[c] = a.r * k[c] + a.g * k[3 + c] + a.b * k[6 + c];
+  return transpose(mat3(rows[0], rows[1], rows[2]));
+}
+
+// ⊘ by a constant divisor: inverse(A), or (AᵀA + μ²I)⁻¹Aᵀ with μ = threshold·||A||_F/√3 when its
+// conditioning 3√3|det A|/||A||_F³ is under the threshold; 0 for A = 0 (relight.operators.division_matrix).
+mat3 divisionMatrix(vec3 a, vec3 k[9], float threshold) {
+  mat3 m = operatorMatrix(a, k);
+  float norm2 = dot(m[0], m[0]) + dot(m[1], m[1]) + dot(m[2], m[2]);
+  if (norm2 == 0.0) return mat3(0.0);
+  float score = sqrt(27.0) * abs(determinant(m)) / (norm2 * sqrt(norm2));
+  if (score >= threshold) return inverse(m);
+  mat3 mt = transpose(m);
+  return inverse(mt * m + (threshold * threshold / 3.0 * norm2) * mat3(1.0)) * mt;
+}
+
+// The transfer control (section 6.2): k'^i_{i,i} = 1 - α_i, k'^i_{j,k} = β_i k^i_{j,k}, β_i = α_i/(1 - k^i_{i,i});
+// the blend t is α_i = t (1 - k^i_{i,i}), i.e. β_i = t.
+void controlled(Relight r, out vec3 k[9]) {
+  for (int i = 0; i < 9; i++) k[i] = r.K[i];
+  if (r.control == 0) return;
+  for (int i = 0; i < 3; i++) {
+    float kii = r.K[3 * i + i][i];
+    float a = r.control == 1 ? r.alpha[i] : r.blend * (1.0 - kii);
+    float beta = r.control == 2 ? r.blend : (a != 0.0 ? a / (1.0 - kii) : 0.0);
+    for (int e = 0; e < 3; e++) k[3 * e + i] *= beta;
+    k[3 * i + i][i] = 1.0 - a;
+  }
+}
+
+// The panel's two matrices: pixels -> (c ⊘ old) in the working space, then -> ⊗ new, back to the pixels.
+void relightMatrices(Relight r, out mat3 divide, out mat3 multiply) {
+  if (r.mode == 0) {
+    divide = mat3(1.0);
+    multiply = r.matrix;
+    return;
+  }
+  vec3 k[9];
+  controlled(r, k);
+  divide = divisionMatrix(r.lightOld, k, r.threshold) * r.toWorking;
+  multiply = r.fromWorking * operatorMatrix(r.lightNew, k);
+}
+
+const vec2 CORNERS[3] = vec2[3](vec2(-1.0, -1.0), vec2(3.0, -1.0), vec2(-1.0, 3.0));
+out vec2 vUv;  // texture coordinates: (0, 0) is the image's top left
+void corner() {
+  vec2 p = CORNERS[gl_VertexID];
+  gl_Position = vec4(p, 0.0, 1.0);
+  vUv = vec2(0.5 * (p.x + 1.0), 0.5 * (1.0 - p.y));
+}
+`;
+
+const RELIGHT_VERTEX = `${VERTEX_COMMON}
+uniform Relight uRelight;
+flat out mat3 vDivide;
+flat out mat3 vMultiply;
+void main() {
+  corner();
+  relightMatrices(uRelight, vDivide, vMultiply);
+}
+`;
+
+const DELTA_VERTEX = `${VERTEX_COMMON}
+uniform Relight uRelightA;
+uniform Relight uRelightB;
+flat out mat3 vDivideA;
+flat out mat3 vMultiplyA;
+flat out mat3 vDivideB;
+flat out mat3 vMultiplyB;
+void main() {
+  corner();
+  relightMatrices(uRelightA, vDivideA, vMultiplyA);
+  relightMatrices(uRelightB, vDivideB, vMultiplyB);
+}
+`;
+
+const DISPLAY = `
+uniform int uDisplay;          // 0: linear (for checks), 1: clip and sRGB encoding, 2: the view's 3D LUT
+uniform highp sampler3D uLut;
+uniform vec2 uShaper;          // the LUT's log2 shaper: lowest and highest stop (relight_server.gpu_data)
+vec3 srgb(vec3 v) {
+  v = clamp(v, 0.0, 1.0);
+  return mix(12.92 * v, 1.055 * pow(v, vec3(1.0 / 2.4)) - 0.055, step(vec3(0.0031308), v));
+}
+vec3 display(vec3 rgb) {
+  if (uDisplay == 0) return rgb;
+  if (uDisplay == 1) return srgb(rgb);
+  float lo = exp2(uShaper.x);
+  vec3 s = clamp((log2(max(rgb, 0.0) + lo) - uShaper.x) / (uShaper.y - uShaper.x), 0.0, 1.0);
+  float n = float(textureSize(uLut, 0).x);
+  return texture(uLut, (s * (n - 1.0) + 0.5) / n).rgb;  // texel centres: the grid's points
+}
+`;
+
+const RELIGHT_FRAGMENT = `#version 300 es
+precision highp float;
+precision highp int;
+uniform sampler2D uImage;      // what the panel relights (or the service's relit proxy, with an identity)
+uniform sampler2D uOriginal;   // the wipe's left side
+uniform float uGain;           // 2^exposure, in scene-linear Rec.709
+uniform float uSplit;          // the wipe: left of this fraction of the width, the original; < 0: none
+uniform float uWidth;          // the target's width in pixels (the wipe's white line)
+in vec2 vUv;
+flat in mat3 vDivide;
+flat in mat3 vMultiply;
+out vec4 outColor;
+${DISPLAY}
+void main() {
+  if (uSplit >= 0.0) {
+    float x = min(floor(uSplit * uWidth), uWidth - 1.0);
+    if (floor(gl_FragCoord.x) == x) {
+      outColor = vec4(1.0);
+      return;
+    }
+    if (gl_FragCoord.x < x) {
+      outColor = vec4(display(texture(uOriginal, vUv).rgb * uGain), 1.0);
+      return;
+    }
+  }
+  vec3 c = texture(uImage, vUv).rgb;
+  vec3 rgb = vMultiply * (vDivide * c);  // (c ⊘ old) ⊗ new, or the plan's matrix
+  outColor = vec4(display(rgb * uGain), 1.0);
+}
+`;
+
+const DELTA_FRAGMENT = `#version 300 es
+precision highp float;
+precision highp int;
+uniform sampler2D uImageA;
+uniform sampler2D uImageB;
+uniform float uGain;
+uniform float uTop;            // ΔE00 shown white
+uniform int uValues;           // 1: ΔE00 itself in red (a float target, for the statistics)
+uniform mat3 uToXYZ;           // scene-linear Rec.709 -> CIE XYZ
+uniform vec3 uWhite;           // D65's XYZ
+in vec2 vUv;
+flat in mat3 vDivideA;
+flat in mat3 vMultiplyA;
+flat in mat3 vDivideB;
+flat in mat3 vMultiplyB;
+out vec4 outColor;
+const float PI = 3.14159265358979;
+vec3 lab(vec3 xyz) {
+  vec3 t = xyz / uWhite;
+  const float e = 216.0 / 24389.0, k = 24389.0 / 27.0;
+  vec3 f = mix((k * t + 16.0) / 116.0, pow(max(t, 0.0), vec3(1.0 / 3.0)), step(vec3(e), t));
+  return vec3(116.0 * f.y - 16.0, 500.0 * (f.x - f.y), 200.0 * (f.y - f.z));
+}
+float hue(float b, float a) {
+  if (a == 0.0 && b == 0.0) return 0.0;
+  float h = degrees(atan(b, a));
+  return h < 0.0 ? h + 360.0 : h;
+}
+// CIEDE2000 (Sharma, Wu and Dalal 2005), kL = kC = kH = 1, as colour.delta_E(method="CIE 2000")
+float deltaE00(vec3 l1, vec3 l2) {
+  float c1 = length(l1.yz), c2 = length(l2.yz);
+  float cb7 = pow(0.5 * (c1 + c2), 7.0);
+  float g = 0.5 * (1.0 - sqrt(cb7 / (cb7 + 6103515625.0)));
+  float a1 = (1.0 + g) * l1.y, a2 = (1.0 + g) * l2.y;
+  float cp1 = length(vec2(a1, l1.z)), cp2 = length(vec2(a2, l2.z));
+  float h1 = hue(l1.z, a1), h2 = hue(l2.z, a2);
+  float dL = l2.x - l1.x, dC = cp2 - cp1;
+  float dh = 0.0;
+  if (cp1 * cp2 != 0.0) {
+    dh = h2 - h1;
+    if (dh > 180.0) dh -= 360.0;
+    else if (dh < -180.0) dh += 360.0;
+  }
+  float dH = 2.0 * sqrt(cp1 * cp2) * sin(radians(dh) / 2.0);
+  float lb = 0.5 * (l1.x + l2.x), cb = 0.5 * (cp1 + cp2);
+  float hb = h1 + h2;
+  if (cp1 * cp2 != 0.0) {
+    if (abs(h1 - h2) <= 180.0) hb = 0.5 * (h1 + h2);
+    else if (h1 + h2 < 360.0) hb = 0.5 * (h1 + h2 + 360.0);
+    else hb = 0.5 * (h1 + h2 - 360.0);
+  }
+  float t = 1.0 - 0.17 * cos(radians(hb - 30.0)) + 0.24 * cos(radians(2.0 * hb))
+          + 0.32 * cos(radians(3.0 * hb + 6.0)) - 0.20 * cos(radians(4.0 * hb - 63.0));
+  float dTheta = 30.0 * exp(-pow((hb - 275.0) / 25.0, 2.0));
+  float cb7p = pow(cb, 7.0);
+  float rc = 2.0 * sqrt(cb7p / (cb7p + 6103515625.0));
+  float l50 = (lb - 50.0) * (lb - 50.0);
+  float sl = 1.0 + 0.015 * l50 / sqrt(20.0 + l50);
+  float sc = 1.0 + 0.045 * cb, sh = 1.0 + 0.015 * cb * t;
+  float rt = -sin(radians(2.0 * dTheta)) * rc;
+  float x = dL / sl, y = dC / sc, z = dH / sh;
+  return sqrt(max(0.0, x * x + y * y + z * z + rt * y * z));
+}
+void main() {
+  vec3 a = vMultiplyA * (vDivideA * texture(uImageA, vUv).rgb) * uGain;
+  vec3 b = vMultiplyB * (vDivideB * texture(uImageB, vUv).rgb) * uGain;
+  float de = deltaE00(lab(uToXYZ * a), lab(uToXYZ * b));
+  if (uValues == 1) {
+    outColor = vec4(de, 0.0, 0.0, 1.0);
+    return;
+  }
+  float s = clamp(de / uTop, 0.0, 1.0);
+  outColor = vec4(clamp(vec3(3.0 * s, 3.0 * s - 1.0, 3.0 * s - 2.0), 0.0, 1.0), 1.0);  // relight.example.heat
+}
+`;
+
+// scene-linear Rec.709 -> XYZ (relight.spaces.working_space("lin_rec709").rgb_to_xyz), D65 as colour has it
+const REC709_TO_XYZ = [
+  [0.412390799266, 0.357584339384, 0.180480788402],
+  [0.212639005872, 0.715168678768, 0.072192315361],
+  [0.019330818716, 0.119194779795, 0.95053215225],
+];
+const D65 = [0.950455927052, 1.0, 1.08905775076];
+
+// --- the service's half-float grids (relight_server/gpu_data.py) ---------------------------------------
+
+export function parseGrid(buffer) {
+  const view = new DataView(buffer);
+  const magic = String.fromCharCode(...new Uint8Array(buffer, 0, 4));
+  const size = view.getUint16(6, true);
+  if (magic !== "RLGD" || view.getUint16(4, true) !== 1 || (size !== 2 && size !== 4)) {
+    throw new Error(`not relight grid data (magic ${magic})`);
+  }
+  const [width, height, depth, channels] = [8, 12, 16, 20].map((o) => view.getUint32(o, true));
+  const params = [0, 1, 2, 3, 4, 5].map((i) => view.getFloat32(24 + 4 * i, true));
+  const count = width * height * depth * channels;
+  const data = size === 2 ? new Uint16Array(buffer, 48, count) : new Float32Array(buffer, 48, count);
+  return { width, height, depth, channels, half: size === 2, data, params };
+}
+
+// --- a panel's relight as the shader's uniforms ----------------------------------------------------------
+
+export const IDENTITY = { mode: 0, matrix: [[1, 0, 0], [0, 1, 0], [0, 0, 1]] };
+
+// Row-major 3x3 (as the service sends it) -> WebGL's column-major floats.
+const columns = (m) => [0, 1, 2].flatMap((c) => [m[0][c], m[1][c], m[2][c]]);
+
+function setRelight(gl, program, name, r) {
+  const at = (field) => gl.getUniformLocation(program, `${name}.${field}`);
+  gl.uniform1i(at("mode"), r.mode);
+  gl.uniformMatrix3fv(at("matrix"), false, columns(r.matrix || IDENTITY.matrix));
+  if (r.mode !== 1) return;
+  const k = [];
+  for (let e = 0; e < 3; e += 1) for (let c = 0; c < 3; c += 1) k.push(...r.K[e][c]);
+  gl.uniform3fv(at("K[0]"), k);
+  gl.uniform1i(at("control"), r.control || 0);
+  gl.uniform3fv(at("alpha"), r.alpha || [0, 0, 0]);
+  gl.uniform1f(at("blend"), r.blend ?? 1);
+  gl.uniform3fv(at("lightOld"), r.lightOld);
+  gl.uniform3fv(at("lightNew"), r.lightNew);
+  gl.uniformMatrix3fv(at("toWorking"), false, columns(r.toWorking));
+  gl.uniformMatrix3fv(at("fromWorking"), false, columns(r.fromWorking));
+  gl.uniform1f(at("threshold"), r.threshold);
+}
+
+// --- one canvas, one context ---------------------------------------------------------------------------
+
+function compile(gl, vertex, fragment) {
+  const program = gl.createProgram();
+  for (const [type, source] of [[gl.VERTEX_SHADER, vertex], [gl.FRAGMENT_SHADER, fragment]]) {
+    const shader = gl.createShader(type);
+    gl.shaderSource(shader, source);
+    gl.compileShader(shader);
+    if (!gl.getShaderParameter(shader, gl.COMPILE_STATUS)) throw new Error("shader: " + gl.getShaderInfoLog(shader));
+    gl.attachShader(program, shader);
+  }
+  gl.linkProgram(program);
+  if (!gl.getProgramParameter(program, gl.LINK_STATUS)) throw new Error("program: " + gl.getProgramInfoLog(program));
+  return program;
+}
+
+export class GPUView {
+  // kind: "relight" (a panel, the wipe) or "delta" (the ΔE00 map)
+  constructor(canvas, kind) {
+    const gl = canvas.getContext("webgl2", { antialias: false, depth: false, preserveDrawingBuffer: true });
+    if (!gl) throw new Error("this browser has no WebGL2: the page draws its panels on the GPU");
+    this.canvas = canvas;
+    this.gl = gl;
+    this.kind = kind;
+    this.floatTargets = !!gl.getExtension("EXT_color_buffer_float");
+    gl.getExtension("OES_texture_float_linear");
+    this.program = kind === "delta" ? compile(gl, DELTA_VERTEX, DELTA_FRAGMENT) : compile(gl, RELIGHT_VERTEX, RELIGHT_FRAGMENT);
+    this.textures = new Map(); // name -> {texture, width, height, grid}
+    this.vao = gl.createVertexArray();
+  }
+
+  // A grid from the service as a texture: an image (RGB16F/RGB32F 2D) or a LUT (3D).
+  setTexture(name, grid) {
+    const gl = this.gl;
+    const old = this.textures.get(name);
+    if (old && old.grid === grid) return;
+    if (old) gl.deleteTexture(old.texture);
+    if (!grid) {
+      this.textures.delete(name);
+      return;
+    }
+    const texture = gl.createTexture();
+    const target = grid.depth > 1 ? gl.TEXTURE_3D : gl.TEXTURE_2D;
+    gl.bindTexture(target, texture);
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
+    const internal = grid.half ? gl.RGB16F : gl.RGB32F;
+    const type = grid.half ? gl.HALF_FLOAT : gl.FLOAT;
+    if (target === gl.TEXTURE_3D) {
+      gl.texImage3D(target, 0, internal, grid.width, grid.height, grid.depth, 0, gl.RGB, type, grid.data);
+      gl.texParameteri(target, gl.TEXTURE_WRAP_R, gl.CLAMP_TO_EDGE);
+    } else {
+      gl.texImage2D(target, 0, internal, grid.width, grid.height, 0, gl.RGB, type, grid.data);
+    }
+    const filter = grid.half || this.gl.getExtension("OES_texture_float_linear") ? gl.LINEAR : gl.NEAREST;
+    gl.texParameteri(target, gl.TEXTURE_MIN_FILTER, filter);
+    gl.texParameteri(target, gl.TEXTURE_MAG_FILTER, filter);
+    gl.texParameteri(target, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
+    gl.texParameteri(target, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+    this.textures.set(name, { texture, grid, target });
+  }
+
+  _bind(unit, uniform, name) {
+    const gl = this.gl;
+    const t = this.textures.get(name);
+    gl.activeTexture(gl.TEXTURE0 + unit);
+    gl.bindTexture(t ? t.target : name === "lut" ? gl.TEXTURE_3D : gl.TEXTURE_2D, t ? t.texture : null);
+    gl.uniform1i(gl.getUniformLocation(this.program, uniform), unit);
+  }
+
+  // Draw `frame` into the canvas (width × height device pixels), or into a float target for a check.
+  // frame: {relight, image, original, gain, display, split} or, for "delta": {a, b, imageA, imageB, gain, top}
+  draw(frame, width, height, target = null) {
+    const gl = this.gl;
+    gl.bindFramebuffer(gl.FRAMEBUFFER, target);
+    gl.viewport(0, 0, width, height);
+    gl.useProgram(this.program);
+    gl.bindVertexArray(this.vao);
+    const u = (name) => gl.getUniformLocation(this.program, name);
+    gl.uniform1f(u("uGain"), frame.gain);
+    if (this.kind === "delta") {
+      setRelight(gl, this.program, "uRelightA", frame.a);
+      setRelight(gl, this.program, "uRelightB", frame.b);
+      this._bind(0, "uImageA", frame.imageA);
+      this._bind(1, "uImageB", frame.imageB);
+      gl.uniform1f(u("uTop"), frame.top);
+      gl.uniform1i(u("uValues"), frame.values ? 1 : 0);
+      gl.uniformMatrix3fv(u("uToXYZ"), false, columns(REC709_TO_XYZ));
+      gl.uniform3fv(u("uWhite"), D65);
+    } else {
+      setRelight(gl, this.program, "uRelight", frame.relight);
+      this._bind(0, "uImage", frame.image);
+      this._bind(1, "uOriginal", frame.original || frame.image);
+      this._bind(2, "uLut", "lut");
+      const lut = this.textures.get("lut");
+      const display = frame.display === "lut" && !lut ? "srgb" : frame.display;
+      gl.uniform1i(u("uDisplay"), { linear: 0, srgb: 1, lut: 2 }[display]);
+      gl.uniform2f(u("uShaper"), lut ? lut.grid.params[0] : 0, lut ? lut.grid.params[1] : 1);
+      gl.uniform1f(u("uSplit"), frame.split ?? -1);
+      gl.uniform1f(u("uWidth"), width);
+    }
+    gl.drawArrays(gl.TRIANGLES, 0, 3);
+  }
+
+  // The frame drawn into an RGBA32F target of width × height and read back: Float32Array, top row first.
+  read(frame, width, height) {
+    const gl = this.gl;
+    if (!this.floatTargets) throw new Error("EXT_color_buffer_float is missing: no float target to read");
+    const texture = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, texture);
+    gl.texStorage2D(gl.TEXTURE_2D, 1, gl.RGBA32F, width, height);
+    const fbo = gl.createFramebuffer();
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
+    gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
+    this.draw(frame, width, height, fbo);
+    const out = new Float32Array(width * height * 4);
+    gl.readPixels(0, 0, width, height, gl.RGBA, gl.FLOAT, out);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    gl.deleteFramebuffer(fbo);
+    gl.deleteTexture(texture);
+    const rows = new Float32Array(out.length); // readPixels gives the bottom row first
+    const stride = width * 4;
+    for (let y = 0; y < height; y += 1) rows.set(out.subarray((height - 1 - y) * stride, (height - y) * stride), y * stride);
+    return rows;
+  }
+
+  finish() {
+    this.gl.finish();
+  }
+}
