@@ -9,6 +9,7 @@ driver's path is given and ``SE_OFFLINE`` is set, so nothing is downloaded.
 from __future__ import annotations
 
 import base64
+import hashlib
 import json
 import os
 import shlex
@@ -93,19 +94,34 @@ class PageServer:
         self.log.close()
 
 
-def chromium(downloads: Path, size=(1400, 1000)) -> webdriver.Chrome:
+def chromium(downloads: Path, size=(1280, 800)) -> webdriver.Chrome:
     os.environ["SE_OFFLINE"] = "true"  # Selenium Manager must never fetch a browser or a driver
     options = webdriver.ChromeOptions()
     options.binary_location = str(CHROMIUM)
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                f"--window-size={size[0]},{size[1]}", "--force-color-profile=srgb", "--hide-scrollbars"):  # fmt: skip
+    # WebGL2 on the CPU: SwiftShader through ANGLE (no GPU here; the page draws its panels with WebGL2)
+    for arg in ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                "--disable-dev-shm-usage", f"--window-size={size[0]},{size[1]}", "--force-color-profile=srgb",
+                "--hide-scrollbars"):  # fmt: skip
         options.add_argument(arg)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     options.add_experimental_option(
         "prefs", {"download.default_directory": str(downloads), "download.prompt_for_download": False}
     )
     driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
     driver.execute_cdp_cmd("Browser.setDownloadBehavior", {"behavior": "allow", "downloadPath": str(downloads)})
+    viewport(driver, *size)
     return driver
+
+
+def viewport(driver, width: int, height: int, scale: float = 1.0) -> None:
+    """The page's viewport exactly ``width`` × ``height`` CSS pixels at devicePixelRatio ``scale``."""
+    metrics = {"width": width, "height": height, "deviceScaleFactor": scale, "mobile": False}
+    driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", metrics)
+
+
+def console(driver) -> list[str]:
+    """What the page wrote to the console (warnings and errors) since the last call."""
+    return [e["message"] for e in driver.get_log("browser") if e["level"] in ("WARNING", "SEVERE")]
 
 
 def settle(driver, timeout: float = 60) -> None:
@@ -124,14 +140,14 @@ def connect(driver, server: PageServer) -> None:
         assert driver.execute_script("return document.activeElement.id") == "api-key"
         driver.switch_to.active_element.send_keys(KEY, Keys.ENTER)
         WebDriverWait(driver, 30).until(lambda d: d.find_elements(By.ID, "panel-0"))
+        console(driver)  # the browser's own lines for the 401 answers before the key
     settle(driver)
     assert not error_line(driver), error_line(driver)
 
 
 def load(driver, server: PageServer, example: bool = True) -> None:
+    console(driver)  # what earlier tests provoked (refused files, a missing key) is theirs
     connect(driver, server)
-    Select(driver.find_element(By.ID, "preview-size")).select_by_value("256")
-    settle(driver)
     if example:
         driver.find_element(By.ID, "example").send_keys(Keys.ENTER)  # a button, pressed from the keyboard
         settle(driver)
@@ -204,17 +220,16 @@ def driver(downloads):
 # --- the tests --------------------------------------------------------------------------------------
 
 
-def test_panels_are_the_services_previews_and_follow_the_controls(driver, server, downloads, tmp_path):
+def test_panels_follow_the_controls_and_the_exports_are_relight_apply(driver, server, downloads, tmp_path):
     load(driver, server)
     info = driver.find_element(By.ID, "info").text
     assert "MtTamWest.exr: openexr" in info and "lin_rec709" in info and "607×366" in info
+    assert "half floats, scene-linear Rec.709" in info
     before = {}
     for i, method in enumerate(("classical", "bilinear", "cat:cat16")):
         query = shown_query(driver, f"panel-{i}")
         assert query["method"] == method and query["from"] == "0.4,0.9,1" and query["to"] == "1,0.9,0.1"
         before[i] = canvas(driver, f"panel-{i}")
-        assert before[i].shape == (154, 256, 3)
-        assert np.array_equal(before[i], service_png(server, "/v1/preview", query)[0]), method
 
     # the new light as a CCT, moved with the arrow keys; the paper's blend, moved the same way
     Select(driver.find_element(By.ID, "to-kind")).select_by_value("cct")
@@ -224,36 +239,29 @@ def test_panels_are_the_services_previews_and_follow_the_controls(driver, server
     settle(driver)
     assert not error_line(driver), error_line(driver)
     for i in range(3):
-        query = shown_query(driver, f"panel-{i}")
-        assert query["to"] == "2700K"
+        assert shown_query(driver, f"panel-{i}")["to"] == "2700K"
         now = canvas(driver, f"panel-{i}")
         assert np.abs(now.astype(int) - before[i]).mean() > 1, f"panel {i} did not change"
-        assert np.array_equal(now, service_png(server, "/v1/preview", query)[0]), query
     assert shown_query(driver, "panel-1")["blend"] == "0.7" and "blend" not in shown_query(driver, "panel-0")
 
-    # the wipe: the original's left half, the bilinear panel's right half
-    bilinear = shown_query(driver, "panel-1")
-    unlit = {k: v for k, v in bilinear.items() if k not in ("blend", "alpha", "coefficients")} | {"method": "original"}
-    original = service_png(server, "/v1/preview", unlit)[0]
+    # the wipe: the original's left half, the bilinear panel's right half, split by a white line
+    proxy, _ = page_proxy(driver, server)
     wipe = canvas(driver, "wipe")
-    x = 128  # 50 % of 256: the white split line
-    assert np.array_equal(wipe[:, :x], original[:, :x])
-    assert np.array_equal(wipe[:, x + 1 :], canvas(driver, "panel-1")[:, x + 1 :])
+    assert wipe.shape[:2] == proxy.shape[:2]
+    x = proxy.shape[1] // 2
+    assert np.abs(wipe[:, :x].astype(int) - srgb8(proxy[:, :x])).max() <= 1
+    relit = srgb8(cpu_relight(proxy, shown_query(driver, "panel-1"), 0.0))
+    assert np.abs(wipe[:, x + 1 :].astype(int) - relit[:, x + 1 :]).max() <= 1
+    assert (wipe[:, x] == 255).all()
     press(driver, "wipe-position", Keys.END)
-    assert np.array_equal(canvas(driver, "wipe")[:, :-1], original[:, :-1])
+    settle(driver)
+    assert np.abs(canvas(driver, "wipe")[:, :-1].astype(int) - srgb8(proxy)[:, :-1]).max() <= 1
 
-    # the ΔE00 map: the service's, for the two panels chosen (bilinear against classical by default)
-    query = shown_query(driver, "delta")
-    assert (query["method"], query["b_method"], query["blend"]) == ("bilinear", "classical", "0.7")
-    expected, headers = service_png(server, "/v1/preview/delta", query)
-    assert np.array_equal(canvas(driver, "delta"), expected)
-    mean = float(headers["x-relight-deltae"].split()[0].split("=")[1])
-    assert f"mean {mean:.2f}" in driver.find_element(By.ID, "delta-stats").text
-
-    # the matrix shown is the plan's
-    plan_query = {k: v for k, v in shown_query(driver, "panel-1").items() if k not in ("preview", "exposure", "view")}
+    # the matrix shown is the plan's, the blend applied on the page as the service applies it
+    plan_query = shown_query(driver, "panel-1")
     plan = json.loads(server.post("/v1/plan?" + urllib.parse.urlencode(plan_query), None, AUTH)[0])
-    assert f"{plan['matrix'][0][0]:.6f}" in driver.find_element(By.ID, "matrix").text
+    text = driver.find_element(By.ID, "matrix").text
+    assert all(f"{v:.6f}" in text for v in plan["matrix"][0]), (text, plan["matrix"])
 
     # the command line for the exported (bilinear) panel, run as it is shown, gives the downloaded file
     command = driver.find_element(By.ID, "command").get_attribute("value")
@@ -272,6 +280,7 @@ def test_panels_are_the_services_previews_and_follow_the_controls(driver, server
     cli, web = oiio.ImageBuf(str(tmp_path / "MtTamWest_relit.exr")), oiio.ImageBuf(str(page_file))
     assert cli.spec().channelnames == web.spec().channelnames and cli.spec().format == web.spec().format
     assert np.array_equal(cli.get_pixels(oiio.FLOAT), web.get_pixels(oiio.FLOAT))
+    assert console(driver) == []
 
 
 def test_exported_look_is_relight_ocio_exports(driver, server, downloads, tmp_path):
@@ -420,6 +429,276 @@ def test_api_key_is_asked_once_and_kept_in_the_tabs_session(driver, server):
     finally:
         driver.close()
         driver.switch_to.window(first)
+
+
+# --- the GPU's panels against relight on the CPU ------------------------------------------------------
+
+SET = """
+const [id, value] = arguments;
+const el = document.getElementById(id);
+el.value = value;
+el.dispatchEvent(new Event(el.tagName === "SELECT" ? "change" : "input", {bubbles: true}));
+"""
+
+
+def set_control(driver, element_id: str, value) -> None:
+    """A control set as a script would, with the event the page listens to."""
+    driver.execute_script(SET, element_id, str(value))
+
+
+def page_proxy(driver, server: PageServer) -> tuple[np.ndarray, dict]:
+    """The proxy the page draws from, fetched again from the service: what the CPU relights."""
+    from relight_server.gpu_data import decode
+
+    image_id, key = driver.execute_script("const s = relightPage.state; return [s.image.id, s.proxy.key]")
+    query = urllib.parse.urlencode(json.loads(key))
+    body, _ = server.post(f"/v1/images/{image_id}/proxy?{query}", None, AUTH)
+    return decode(body)[0], json.loads(key)
+
+
+def gpu_read(driver, which, display: str = "linear") -> np.ndarray:
+    """What panel ``which`` shows, drawn by the page into a float target at the proxy's size, read back."""
+    got = driver.execute_script("return relightPage.read(arguments[0], arguments[1])", which, display)
+    assert got is not None, f"panel {which} is not drawn"
+    values = np.frombuffer(base64.b64decode(got["data"]), np.float32)
+    return values.reshape(got["height"], got["width"], 4)[..., :3]
+
+
+def cpu_relight(proxy: np.ndarray, query: dict, exposure: float) -> np.ndarray:
+    """relight.relight on the proxy's pixels (scene-linear Rec.709), with the panel's query, × 2^exposure."""
+    import relight
+    from relight.request import parse_rgb
+
+    options = {"input_space": "lin_rec709", "space": query["space"], "method": query["method"]}
+    if "blend" in query:
+        options["blend"] = float(query["blend"])
+    if "alpha" in query:
+        options["alpha"] = parse_rgb(query["alpha"], "alpha")
+    return relight.relight(proxy.astype(np.float64), query["from"], query["to"], **options) * 2.0**exposure
+
+
+def srgb8(linear: np.ndarray) -> np.ndarray:
+    """Clip and the sRGB encoding, to 8 bits: the page's plain display (preview_jobs.display, view srgb)."""
+    v = np.clip(linear, 0, 1)
+    return np.round(255 * np.where(v <= 0.0031308, 12.92 * v, 1.055 * v ** (1 / 2.4) - 0.055)).astype(int)
+
+
+#: Every method whose plan is one 3x3 (SPD methods need lights with spectra: named lights and CCTs).
+MATRIX_METHODS = ("classical", "bilinear", "bilinear:learned", "cat:bradford", "cat:cat02", "cat:cat16",
+                  "cat:learned", "spectral:mallett2019", "spectral-fit", "spectral-fit:de2000", "auto")  # fmt: skip
+
+
+def lights(driver, old: str, new: str) -> None:
+    """The old light by name, the new one as a CCT in kelvin."""
+    set_control(driver, "from-kind", "name")
+    set_control(driver, "from-name", old)
+    set_control(driver, "to-kind", "cct")
+    set_control(driver, "to-cct", new)
+
+
+REC709 = "Linear Rec.709 (sRGB)"  # the built-in config's name of lin_rec709
+
+
+def test_gpu_panels_are_relight_on_the_same_proxy(driver, server):
+    load(driver, server)
+    proxy, key = page_proxy(driver, server)
+    panel = driver.find_element(By.ID, "panel-0")
+    # the proxy is sized to the panel in device pixels (devicePixelRatio 1 here), not to a fixed 1024
+    assert proxy.shape[1] <= key["width"] < 607 and abs(key["width"] - panel.size["width"]) <= 32, key
+    lights(driver, "D65", 3400)
+    cases = [(m, REC709, "native", None, e) for m, e in zip(MATRIX_METHODS, [0, -1.5, 2.3] * 4, strict=False)]
+    cases += [
+        ("bilinear", REC709, "blend", 0.0, 0.0),
+        ("bilinear", REC709, "blend", 0.35, 1.0),
+        ("bilinear", "ACEScg", "blend", 0.8, -0.7),
+        ("bilinear", "ACEScg", "alpha", (0.05, 0.2, 0.5), 0.0),
+        ("bilinear", REC709, "alpha", (0.9, 0.0, 0.3), 1.5),
+        ("classical", "ACEScg", "native", None, 0.4),
+        ("cat:cat16", "ACEScg", "native", None, 0.0),
+    ]
+    seen = set()
+    for method, space, mode, value, exposure in cases:
+        set_control(driver, "panel-0-method", method)
+        set_control(driver, "space", space)
+        set_control(driver, "control-mode", mode)
+        settle(driver)
+        if mode == "blend":
+            set_control(driver, "blend", value)
+        if mode == "alpha":
+            for channel, v in zip("rgb", value, strict=True):
+                set_control(driver, f"alpha-{channel}", v)
+        set_control(driver, "exposure", exposure)
+        settle(driver)
+        assert not error_line(driver), error_line(driver)
+        query = shown_query(driver, "panel-0")
+        assert query["method"] == method and query["space"] == space
+        gpu = gpu_read(driver, 0)
+        cpu = cpu_relight(proxy, query, exposure)
+        scale = np.abs(cpu).max()
+        # float32 on the GPU against float64 here, on the same half-float pixels: half-float tolerance; a
+        # per-pixel method (auto may choose one) is the service's relight, sent as half floats: twice that
+        served = "served" in driver.find_element(By.ID, "panel-0-figure").get_attribute("class")
+        assert served == (method == "auto"), method
+        rtol = 2**-10 if served else 2**-11
+        assert np.allclose(gpu, cpu, rtol=rtol, atol=rtol * 1e-2 * scale), (method, space, mode, value, exposure)
+        seen.add(hashlib.sha1(np.round(gpu, 3).tobytes()).hexdigest())
+        if method == "bilinear" and mode != "native":  # the display too: clip, sRGB
+            shown = np.round(255 * gpu_read(driver, 0, "srgb")).astype(int)
+            assert np.abs(shown - srgb8(cpu)).max() <= 1
+    assert len(seen) == len(cases) - 1  # every case drew something of its own, but blend 0: the classical product
+    assert console(driver) == []
+
+
+def test_per_pixel_panels_are_the_services_and_say_so(driver, server):
+    load(driver, server)
+    proxy, _ = page_proxy(driver, server)
+    lights(driver, "D65", 3000)
+    set_control(driver, "panel-2-method", "spectral:smits1999")
+    settle(driver)
+    figure = driver.find_element(By.ID, "panel-2-figure")
+    assert "served" in figure.get_attribute("class")
+    assert "relit by the service" in driver.execute_script(
+        "return getComputedStyle(arguments[0].querySelector('.panel-head'), '::after').content", figure
+    )
+    query = shown_query(driver, "panel-2")
+    set_control(driver, "exposure", 1)
+    settle(driver)
+    # the service's relit proxy (half floats), shown with the page's exposure
+    assert np.allclose(gpu_read(driver, 2), cpu_relight(proxy, query, 1.0), rtol=4e-3, atol=1e-3)
+    assert "served" not in driver.find_element(By.ID, "panel-0-figure").get_attribute("class")
+    assert console(driver) == []
+
+
+def test_delta_map_and_view_are_drawn_on_the_gpu(driver, server):
+    from relight_server import gpu_data
+    from relight_server.preview_jobs import delta_e00, views
+
+    load(driver, server)
+    proxy, _ = page_proxy(driver, server)
+    set_control(driver, "control-mode", "blend")
+    settle(driver)
+    set_control(driver, "blend", 0.6)
+    settle(driver)
+    a, b = shown_query(driver, "delta")["a"], shown_query(driver, "delta")["b"]
+    assert (a["method"], a["blend"], b["method"]) == ("bilinear", "0.6", "classical")
+    de = delta_e00(cpu_relight(proxy, a, 0), cpu_relight(proxy, b, 0), "lin_rec709", 0.0)
+    canvas_size = driver.execute_script("const c = document.getElementById('delta'); return [c.width, c.height]")
+    assert canvas_size == [proxy.shape[1], proxy.shape[0]]  # the map is drawn at the proxy's size
+    stats = driver.find_element(By.ID, "delta-stats").text
+    assert f"mean {de.mean():.2f}" in stats or f"mean {de.mean() + 0.005:.2f}" in stats, (stats, de.mean())
+    shown = canvas(driver, "delta").astype(float)
+    expected = np.round(255 * np.clip(np.stack([3 * de / 10, 3 * de / 10 - 1, 3 * de / 10 - 2], -1), 0, 1))
+    assert np.percentile(np.abs(shown - expected), 99) <= 2
+    # a view of the config: its LUT from the service, its measured error shown, and within it
+    view = views()[1][0]
+    set_control(driver, "view", view)
+    settle(driver)
+    note = driver.find_element(By.ID, "view-note").text
+    assert "65³ LUT" in note and "max=" in note
+    worst = float(note.split("max=")[1].split()[0])
+    relit = cpu_relight(proxy, shown_query(driver, "panel-1"), 0.0)
+    exact = gpu_data._view(relit.reshape(-1, 3), view).reshape(relit.shape)
+    err = np.abs(gpu_read(driver, 1, "lut") - exact) * 255
+    assert np.percentile(err, 99) <= worst and err.mean() < 1.0
+    set_control(driver, "view", "srgb")
+    settle(driver)
+    assert console(driver) == []
+
+
+XHR_LOG = """
+window.sent = [];
+const open = XMLHttpRequest.prototype.open, send = XMLHttpRequest.prototype.send;
+XMLHttpRequest.prototype.open = function (method, url) {
+  this.line = method + " " + url;
+  return open.apply(this, arguments);
+};
+XMLHttpRequest.prototype.send = function (body) {
+  window.sent.push([this.line, body ? body.size ?? body.byteLength ?? String(body).length : 0]);
+  return send.apply(this, arguments);
+};
+performance.setResourceTimingBufferSize(100000);
+performance.clearResourceTimings();
+"""
+
+
+def drag(driver, element_id: str, steps: int = 12, dx: int = -6) -> None:
+    """A real mouse drag along a slider: press on it, move in steps, release."""
+    chain = ActionChains(driver).click_and_hold(driver.find_element(By.ID, element_id))
+    for _ in range(steps):
+        chain.move_by_offset(dx, 0).pause(0.03)
+    chain.release().perform()
+
+
+def test_dragging_a_slider_asks_the_service_for_nothing(driver, server):
+    load(driver, server)
+    set_control(driver, "control-mode", "alpha")
+    set_control(driver, "wipe-panel", "1")
+    settle(driver)
+    driver.execute_script(XHR_LOG)
+    frames = driver.execute_script("return performance.getEntriesByName('relight-frame').length")
+    for slider in ("alpha-g", "exposure", "wipe-position"):
+        drag(driver, slider)
+    set_control(driver, "control-mode", "blend")
+    drag(driver, "blend")
+    settle(driver)
+    sent = driver.execute_script("return [window.sent, performance.getEntriesByType('resource').length]")
+    assert sent == [[], 0]  # not one request, let alone one with pixels
+    durations = driver.execute_script("return performance.getEntriesByName('relight-frame').map((e) => e.duration)")
+    assert len(durations) - frames >= 12  # redrawn while dragging, each redraw measured
+    # a light dragged: a plan or two (no pixels either way), asked once the slider rests
+    set_control(driver, "to-kind", "cct")
+    settle(driver)
+    driver.execute_script("window.sent = []")
+    drag(driver, "to-cct", steps=10, dx=4)
+    settle(driver)
+    sent = driver.execute_script("return window.sent")
+    cct = driver.find_element(By.ID, "to-cct").get_attribute("value") + "K"
+    assert sent and all(line.startswith("GET /v1/plan?") and size == 0 for line, size in sent), sent
+    assert len(sent) == 3 and all("to=" + cct in line for line, _ in sent)  # once, when let go: 3 panels' plans
+    assert not error_line(driver) and console(driver) == []
+
+
+ON_SCREEN = """
+const out = [];
+const sections = ["h-lights", "h-control", "h-display"].map((h) => document.getElementById(h).parentElement);
+const shown = (el) => el.offsetParent !== null;
+const els = [...sections.flatMap((s) => [...s.querySelectorAll("input, select")]),
+             ...document.querySelectorAll("#views canvas, #views select, #views input")].filter(shown);
+for (const el of els) {
+  const r = el.getBoundingClientRect();
+  if (r.top < 0 || r.left < 0 || r.bottom > innerHeight + 0.5 || r.right > innerWidth + 0.5 || r.height < 4)
+    out.push(el.id + " " + JSON.stringify([r.left, r.top, r.right, r.bottom]));
+}
+return [els.length, out, scrollY, document.getElementById("controls").scrollTop];
+"""
+
+
+def test_panels_and_their_controls_fit_1280_by_800(driver, server):
+    load(driver, server)
+    assert driver.execute_script("return [innerWidth, innerHeight]") == [1280, 800]
+    for mode, from_kind, to_kind in (("alpha", "cct", "cct"), ("blend", "rgb", "name"), ("alpha", "rgb", "rgb")):
+        set_control(driver, "control-mode", mode)
+        set_control(driver, "from-kind", from_kind)
+        set_control(driver, "to-kind", to_kind)
+        settle(driver)
+        count, outside, *scrolled = driver.execute_script(ON_SCREEN)
+        assert count >= 12 and outside == [] and scrolled == [0, 0], (mode, outside)
+    canvases = driver.execute_script(
+        "return [...document.querySelectorAll('#views canvas')].map((c) => c.getBoundingClientRect().width)"
+    )
+    assert len(canvases) == 5 and min(canvases) > 250
+
+
+def test_proxy_follows_the_device_pixel_ratio(driver, server):
+    viewport(driver, 1280, 800, 2.0)
+    try:
+        load(driver, server)
+        _, key = page_proxy(driver, server)
+        width = driver.find_element(By.ID, "panel-0").size["width"]
+        assert abs(key["width"] - 2 * width) <= 32, (key, width)
+    finally:
+        viewport(driver, 1280, 800)
+    assert console(driver) == []
 
 
 # --- the README's picture ---------------------------------------------------------------------------

@@ -289,20 +289,34 @@ function textures(gpu, source) {
 // animation frame, and measured (`relight-frame`) once the GPU has finished it.
 function changed() {
   if (state.frameStart === null) state.frameStart = performance.mark("relight-input").startTime;
-  scheduleRequests();
+  if (!pointerDown) scheduleRequests(); // a slider being dragged asks once, when it is let go
   requestFrame();
 }
+
+let pointerDown = false;
+window.addEventListener("pointerdown", () => (pointerDown = true), true);
+window.addEventListener(
+  "pointerup",
+  () => {
+    pointerDown = false;
+    scheduleRequests();
+  },
+  true,
+);
 
 let frameRequested = false;
 function requestFrame() {
   if (frameRequested) return;
   frameRequested = true;
+  busy(+1); // a frame to come counts as work in progress (document.body.dataset.busy)
   requestAnimationFrame(() => {
     frameRequested = false;
     try {
       drawAll();
     } catch (error) {
       showError(error);
+    } finally {
+      busy(-1);
     }
   });
 }
@@ -330,11 +344,11 @@ function size(canvas, grid) {
 function displayOf() {
   const name = $("view").value;
   if (name === "srgb") return "srgb";
-  const lut = state.luts.get(name);
-  return lut ? "lut" : null;
+  return state.luts.get(`lut:${name}`) ? "lut" : null;
 }
 
 function drawAll() {
+  if (!state.settings) return; // not connected yet: no panels
   const start = state.frameStart;
   state.frameStart = null;
   updateCommand();
@@ -346,7 +360,7 @@ function drawAll() {
   const display = displayOf();
   if (!display) return; // the view's LUT is on its way
   const gain = 2 ** Number($("exposure").value);
-  const lut = state.luts.get($("view").value);
+  const lut = state.luts.get(`lut:${$("view").value}`);
   const drawn = [];
   const n = Number($("panel-count").value);
   for (let i = 0; i < n; i += 1) {
@@ -459,6 +473,7 @@ function scheduleRequests() {
 // Ask for what the screen needs now (plans, relit proxies, the view's LUT); drop what waits and is stale.
 // A per-pixel panel needs its plan first, then its pixels: a few rounds.
 async function fetchWanted() {
+  if (!state.settings) return;
   const start = performance.now();
   for (let round = 0; round < 3; round += 1) {
     state.wanted = new Set();
