@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from relight.errors import UnsupportedInput, UsageError
-from relight.operators import DEFAULT_THRESHOLD
+from relight.maths.operators import DEFAULT_THRESHOLD
 from relight.request import RelightRequest
 
 from . import jobs

@@ -134,8 +134,8 @@ def test_view_lut_is_the_configs_view_at_its_points(server):
 
 def test_plan_gives_the_coefficients_the_gpu_controls(server):
     import relight
-    from relight.coefficients import Coefficients
-    from relight.operators import division_matrix, multiplication_matrix
+    from relight.maths.coefficients import Coefficients
+    from relight.maths.operators import division_matrix, multiplication_matrix
 
     base = {"source": SKY, "target": YELLOW, "space": "ACEScg", "method": "bilinear", "input_space": "lin_rec709"}
     plan = json.loads(server.get(f"/v1/plan?{q(**base)}")[2])
