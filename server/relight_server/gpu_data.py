@@ -60,13 +60,19 @@ def decode(data: bytes) -> tuple[np.ndarray, tuple]:
     return (values[0] if depth == 1 else values), tuple(params)
 
 
-def fitted(rgb: np.ndarray, width: int, height: int) -> np.ndarray:
-    """``rgb`` resized by OpenImageIO to fit in ``width`` × ``height`` (never enlarged), aspect kept."""
-    h, w = rgb.shape[:2]
-    scale = min(width / w, height / h)
-    if scale >= 1:
-        return rgb
-    return preview_jobs.downscale(rgb, max(1, round(max(h, w) * scale)))
+def _fitted_edge(src: str, part: int, width: int, height: int) -> int:
+    """The long edge of the part fitted into width × height (never enlarged), from its header."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(src)
+    if inp is None:  # the header check that follows names what is wrong with the file
+        return max(width, height)
+    try:
+        spec = inp.spec_dimensions(part)
+    finally:
+        inp.close()
+    w, h = max(1, spec.width), max(1, spec.height)
+    return max(1, round(max(w, h) * min(1.0, width / w, height / h)))
 
 
 @jobs._typed
@@ -83,20 +89,20 @@ def proxy_job(
 ) -> dict:
     """The layer fitted into width × height, relit by ``request`` when given (on the server: the per-pixel
     methods), in scene-linear Rec.709, as half floats in the format above."""
-    image = preview_jobs._image(src, expected_format)
-    rgb = fitted(preview_jobs._layer(image, part, layer), width, height)
-    space, reason = preview_jobs._space(image, part, input_space)
+    # decoded at reduced resolution (a MIP level, or bands averaged while read) to the long edge that fits
+    edge = _fitted_edge(src, part, width, height)
+    rgb, spec, format_name = preview_jobs._reduced(src, expected_format, part, layer, edge)
+    space, reason = preview_jobs._space(spec, format_name, input_space)
     if request is not None:
         rgb = preview_jobs._relit(rgb, request, space, reason)
     linear = preview_jobs._to_display_linear(rgb, space, preview_jobs._config()).reshape(rgb.shape)
     with open(dst, "wb") as f:
         f.write(encode(linear))
-    full = image.parts[part].pixels.shape
     return {
         "width": rgb.shape[1],
         "height": rgb.shape[0],
-        "source_width": full[1],
-        "source_height": full[0],
+        "source_width": spec.width,
+        "source_height": spec.height,
         "colour_space": str(space),
     }
 

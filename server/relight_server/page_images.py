@@ -24,6 +24,7 @@ from starlette.background import BackgroundTask
 
 from . import gpu_data, image_store, page, preview_jobs
 from .problems import Problem, openapi_responses
+from .query import RequestQuery, relight_query
 from .uploads import Upload, receive_image
 
 router = APIRouter()
@@ -92,7 +93,6 @@ def _file_answer(path: str, folder: Upload, headers: dict) -> FileResponse:
 )
 async def put_image(request: Request) -> dict:
     service = page._service(request)
-    service.authorise(request)
     deadline = time.monotonic() + service.limits.timeout_s
     images = store(request)
     with service.workers.admit():
@@ -105,6 +105,10 @@ async def put_image(request: Request) -> dict:
         finally:
             upload.remove()
     return {"id": entry.id, "bytes": entry.size, **images.settings(), "info": entry.info}
+
+
+#: A proxy is the layer as it is unless a method is named; then from and to are needed too.
+PROXY_DEFAULTS = {"source": None, "target": None, "method": preview_jobs.ORIGINAL}
 
 
 @router.get(
@@ -121,26 +125,18 @@ async def get_proxy(
     image_id: ImageId,
     width: Side,
     height: Side,
+    query: Annotated[RequestQuery, relight_query(**page.PANEL, default=PROXY_DEFAULTS)],
     part: page.Part = 0,
     layer: page.Layer = "",
-    source: Annotated[str | None, Query(alias="from", max_length=200)] = None,
-    target: Annotated[str | None, Query(alias="to", max_length=200)] = None,
-    space: page.Text = "lin_rec709",
-    method: page.Method = preview_jobs.ORIGINAL,
-    input_space: page.OptionalText = None,
-    coefficients: page.OptionalText = None,
-    alpha: page.OptionalText = None,
-    blend: page.Blend = None,
 ):
     service = page._service(request)
-    service.authorise(request)
     deadline = time.monotonic() + service.limits.timeout_s
-    relight = None
-    if method != preview_jobs.ORIGINAL:
-        if source is None or target is None:
+    relight, v = None, query.values
+    input_space = v["input_space"]
+    if v["method"] != preview_jobs.ORIGINAL:
+        if v["source"] is None or v["target"] is None:
             raise Problem("bad-parameter", "a relit proxy needs from and to")
-        args = (source, target, space, method, input_space, coefficients, alpha, blend)
-        relight = await page._in_thread(page.checked_request, *args)
+        relight = await page._in_thread(page.checked_request, query)
     folder = Upload(service.root)
     try:
         with service.workers.admit(), store(request).use(image_id) as entry:
@@ -164,7 +160,6 @@ async def get_proxy(
 )
 async def view_lut(request: Request, view: page.View, size: Annotated[int, Query()] = 65):
     service = page._service(request)
-    service.authorise(request)
     if size not in gpu_data.LUT_SIZES:
         raise Problem("bad-parameter", f"size {size}: one of {', '.join(map(str, gpu_data.LUT_SIZES))}")
     if view == preview_jobs.PLAIN_VIEW:

@@ -52,8 +52,13 @@ def test_the_schemas_parameters_are_those_of_the_snapshot(schema):
     assert ADDED <= set(now)
 
 
-#: Endpoints added since the snapshot, each with its own tests.
-ADDED = {"POST /v1/light"}  # server/tests/test_light_api.py
+#: Endpoints added since the snapshot.
+ADDED = {  # each with its own tests
+    "POST /v1/light",  # test_light_api.py
+    "POST /v1/images",  # test_page_gpu.py: the page's image, kept once
+    "GET /v1/images/{image_id}/proxy",
+    "GET /v1/view-lut",
+}
 
 
 def test_every_field_a_client_may_set_is_a_parameter_of_relight(schema):
