@@ -72,7 +72,7 @@ def cmd_apply(args) -> int:
     if args.no_fsync:  # relight.commit.durable(); in the environment, so that pool workers inherit it
         os.environ["RELIGHT_NO_FSYNC"] = "1"
     if is_plate_light(args.source):  # --from chart, region:..., estimate: measured on the first input
-        args.source = light_for_apply(args)
+        args.source = light_for_apply(args, request_of)
     request = request_of(args)
     planner = batch.Planner(request)
     manifest, done, ours = None, [], set()

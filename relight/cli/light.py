@@ -101,26 +101,24 @@ def summary(path, reading, space: str) -> list[str]:
     return lines
 
 
-def write_sheet(path: str, pixels, reading, *, overwrite: bool) -> None:
-    """The plate (sRGB, exposed as the detector saw it) with the chart or region outlined, as a PNG."""
+def sheet_image(pixels, reading):
+    """8-bit BGR: the plate (sRGB, exposed as the detector sees it) with the chart (each patch's read part,
+    red where rejected) or the region outlined, and the light's CCT."""
     import cv2
     import numpy as np
 
     from ..light.chart import encoded_copy, patch_quads
     from ..light.reference import outline_mm
 
-    if not path.lower().endswith(".png"):
-        raise UsageError(f"--sheet {path!r}: the sheet is a PNG file")
-    if os.path.exists(path) and not overwrite:
-        raise OutputExists(f"{path}: exists; pass --overwrite to replace it")
     bright = pixels.max(axis=-1)
     bright = bright[np.isfinite(bright) & (bright > 0)]
     img = encoded_copy(pixels, 1.0 / float(np.percentile(bright, 99)) if bright.size else 1.0)
     width = max(1, round(max(img.shape[:2]) / 600))
     green, red = (60, 220, 60), (40, 40, 230)
     if reading.chart is not None:
-        cv2.polylines(img, [np.round(reading.chart.corners).astype(np.int32)], True, green, 2 * width, cv2.LINE_AA)
-        h = cv2.getPerspectiveTransform(outline_mm().astype(np.float32), reading.chart.corners.astype(np.float32))
+        corners = reading.chart.corners.astype(np.float32)
+        cv2.polylines(img, [np.round(corners).astype(np.int32)], True, green, 2 * width, cv2.LINE_AA)
+        h = cv2.getPerspectiveTransform(outline_mm().astype(np.float32), corners)
         for quad, flag in zip(patch_quads(h), reading.chart.flags, strict=True):
             cv2.polylines(img, [np.round(quad).astype(np.int32)], True, red if flag else green, width, cv2.LINE_AA)
     elif reading.source == "region":
@@ -128,6 +126,18 @@ def write_sheet(path: str, pixels, reading, *, overwrite: bool) -> None:
         cv2.rectangle(img, (x, y), (x + w - 1, y + h - 1), green, 2 * width, cv2.LINE_AA)
     text = f"{reading.source}: CCT {reading.cct:.0f} K, Duv {reading.duv:+.4f}"
     cv2.putText(img, text, (10, 30 * width), cv2.FONT_HERSHEY_SIMPLEX, 0.6 * width, (255, 255, 255), width, cv2.LINE_AA)
+    return img
+
+
+def write_sheet(path: str, pixels, reading, *, overwrite: bool) -> None:
+    """:func:`sheet_image` as a PNG, written whole or not at all."""
+    import cv2
+
+    if not path.lower().endswith(".png"):
+        raise UsageError(f"--sheet {path!r}: the sheet is a PNG file")
+    if os.path.exists(path) and not overwrite:
+        raise OutputExists(f"{path}: exists; pass --overwrite to replace it")
+    img = sheet_image(pixels, reading)
     tmp = f"{path}.tmp-{os.getpid()}.png"
     try:
         if not cv2.imwrite(tmp, img):
@@ -157,17 +167,17 @@ def cmd_light(args) -> int:
     return 0
 
 
-def light_for_apply(args):
+def light_for_apply(args, check_request):
     """``--from chart|region:...|estimate[:METHOD]`` of ``relight apply``: the light measured on the first
-    input, as an r,g,b triple in the working space; what was measured goes to stderr."""
+    input, as an r,g,b triple in the working space; what was measured goes to stderr. ``check_request``
+    (:func:`relight.cli.files.request_of`) checks the rest of the request first, before a file is read."""
     import argparse
 
     from ..frames import tasks
     from ..light import check_how
-    from .files import request_of
 
     check_how(args.source)
-    request_of(argparse.Namespace(**{**vars(args), "source": "D65"}))  # the rest of the request first
+    check_request(argparse.Namespace(**{**vars(args), "source": "D65"}))
     todo, is_batch = tasks(args.inputs, args.output, args.frames)
     first = todo[0].source
     reading, _ = plate_light(first, args.source, space=args.space, input_space=args.input_space, config=args.config)

@@ -42,11 +42,16 @@ def on_grid(sd) -> np.ndarray:
 
 
 def light_sd(light):
-    """A colour-science spectral distribution for a light name (CIE illuminant or light source) or an SD."""
+    """A colour-science spectral distribution for a light: a name (CIE illuminant or light source), a CCT
+    such as ``"3200K"`` (:func:`relight.illuminants.sd_from_cct`) or an SD, returned as it is."""
     import colour
 
     if not isinstance(light, str):
         return light
+    if light.upper().endswith("K") and light[:-1].replace(".", "", 1).isdigit():
+        from ..illuminants import sd_from_cct
+
+        return sd_from_cct(float(light[:-1]))
     return (colour.SDS_ILLUMINANTS.get(light) or colour.SDS_LIGHT_SOURCES[light]).copy()
 
 
