@@ -80,6 +80,20 @@ def chart_corners(size, rng, *, scale: float, tilt: float) -> np.ndarray:
     return base @ rot.T + jitter + (cx, cy)
 
 
+def _grey_card(size, corners, rng) -> tuple[int, int, int, int]:
+    """A square grey card (x, y, w, h) near the bottom of the plate, clear of the chart."""
+    width, height = size
+    side = int(0.08 * width)
+    y = int(0.92 * height - side)
+    for _ in range(100):
+        x = int(rng.uniform(0.02, 0.9) * width)
+        if not len(corners) or x + side < corners[:, 0].min() - 4 or x > corners[:, 0].max() + 4:
+            break
+        if y > corners[:, 1].max() + 4 or y + side < corners[:, 1].min() - 4:
+            break
+    return x, y, side, side
+
+
 def _background(size, light, space, rng, shapes: int) -> np.ndarray:
     width, height = size
     mix = rng.uniform(0, 1, (shapes, 1))
@@ -137,14 +151,16 @@ def render_plate(
     gx, gy = rng.uniform(-0.4, 0.4, 2)
     img *= (1 + gx * (xx / width - 0.5) + gy * (yy / height - 0.5))[..., None]
 
-    card_w, card_h = int(0.08 * width), int(0.08 * width)
-    cx, cy = int(rng.uniform(0.02, 0.9) * width), int(0.9 * height - card_h)
-    grey = surface_rgb(np.full((1, observer_wavelengths().size), GREY_CARD), light, ws)[0]
-    img[cy : cy + card_h, cx : cx + card_w] = grey
+    corners = chart_corners(size, rng, scale=scale, tilt=tilt) if chart else np.zeros((0, 2))
+    card = _grey_card(size, corners, rng)
+    cx, cy, card_w, card_h = card
+    img[cy : cy + card_h, cx : cx + card_w] = surface_rgb(
+        np.full((1, observer_wavelengths().size), GREY_CARD), light, ws
+    )[0]
 
     spectra = reflectances(CHART_SPECTRA)
     patch_rgb = surface_rgb(spectra, light, ws)
-    corners = centres = np.zeros((0, 2))
+    centres = np.zeros((0, 2))
     if chart:
         frame = surface_rgb(np.full((1, spectra.shape[1]), FRAME_REFLECTANCE), light, ws)[0]
         px_per_mm = max(2.0, 1.2 * scale * width / CHART_MM[0])  # drawn finer than it lands, then warped
@@ -152,7 +168,6 @@ def render_plate(
         h, w = flat.shape[:2]
         if falloff:
             flat *= np.linspace(1, 1 - falloff, w, dtype=np.float32)[None, :, None]
-        corners = chart_corners(size, rng, scale=scale, tilt=tilt)
         src = np.array([[0, 0], [w, 0], [w, h], [0, h]], np.float32)
         homography = cv2.getPerspectiveTransform(src, corners.astype(np.float32))
         warped = cv2.warpPerspective(flat, homography, size, flags=cv2.INTER_AREA)
@@ -177,7 +192,7 @@ def render_plate(
         corners=corners,
         centres=centres,
         patches=patch_rgb * exposure,
-        grey_card=(cx, cy, card_w, card_h),
+        grey_card=card,
         exposure=exposure,
         meta={"light": light if isinstance(light, str) else getattr(light, "name", "spectrum"), "space": ws.name},
     )
