@@ -25,6 +25,7 @@ The ColorChecker Digital SG (``cv2.mcc.SG140``) is not read: its layout is not i
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -54,16 +55,25 @@ UNEVEN_LUMINANCE, UNEVEN_DEG = 0.08, 1.5
 MAX_MEAN_DE00 = 15.0
 
 
+@functools.lru_cache(maxsize=1)
+def _srgb_table() -> np.ndarray:
+    """8-bit sRGB codes of 4096 linear levels in [0, 1]: a table lookup instead of a power per pixel."""
+    x = np.linspace(0.0, 1.0, 4096)
+    return (255 * np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055) + 0.5).astype(np.uint8)
+
+
 def encoded_copy(pixels: np.ndarray, gain: float) -> np.ndarray:
-    """8-bit BGR sRGB-encoded copy of linear RGB pixels times ``gain``."""
+    """8-bit BGR sRGB-encoded copy of linear RGB pixels times ``gain`` (NaN and negatives black)."""
     import cv2
 
-    x = np.clip(np.nan_to_num(pixels, nan=0.0, posinf=0.0, neginf=0.0) * gain, 0.0, 1.0)
-    x = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
-    return cv2.cvtColor((x * 255 + 0.5).astype(np.uint8), cv2.COLOR_RGB2BGR)
+    x = np.asarray(pixels[..., :3], dtype=np.float32) * np.float32(gain * 4095)
+    np.nan_to_num(x, copy=False, nan=0.0, posinf=4095.0, neginf=0.0)
+    np.clip(x, 0.0, 4095.0, out=x)
+    return cv2.cvtColor(_srgb_table()[x.astype(np.uint16)], cv2.COLOR_RGB2BGR)
 
 
 def _downscaled(pixels: np.ndarray) -> tuple[np.ndarray, float]:
+    """A copy at most DETECT_SIDE pixels long (a NaN or Inf spoils only the few pixels it is averaged into)."""
     import cv2
 
     h, w = pixels.shape[:2]
@@ -71,8 +81,7 @@ def _downscaled(pixels: np.ndarray) -> tuple[np.ndarray, float]:
     if scale == 1.0:
         return pixels, 1.0
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
-    small = cv2.resize(np.nan_to_num(pixels, nan=0.0, posinf=0.0, neginf=0.0), size, interpolation=cv2.INTER_AREA)
-    return small, w / size[0]
+    return cv2.resize(pixels, size, interpolation=cv2.INTER_AREA), w / size[0]
 
 
 def detect(pixels: np.ndarray):
