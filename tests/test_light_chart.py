@@ -40,6 +40,7 @@ def test_the_chart_is_found_with_its_corners_and_light(plate, read):
 
 
 def test_the_reading_is_one_json_object(read):
+    json.dumps(read.details)  # plain JSON values already
     doc = json.loads(json.dumps(read.to_json()))
     assert {"rgb", "xy", "cct", "duv", "source", "details"} <= set(doc)
     assert len(doc["details"]["corners"]) == 4 and len(doc["details"]["delta_e00"]) == 24

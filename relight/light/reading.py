@@ -38,7 +38,7 @@ class ChartReading:
 class LightReading:
     """The light of a plate: ``rgb`` (3,) in the working space with Y = 1; ``xy`` (2,) CIE 1931; ``cct`` (K)
     and ``duv`` (Ohno 2013; NaN outside its range); ``source`` ("chart", "region", "estimate:grey-edge");
-    ``details`` (JSON-serialisable); ``warnings``; ``chart`` the :class:`ChartReading` for a chart."""
+    ``details`` (JSON values only: lists, numbers, None for NaN); ``warnings``; ``chart`` the :class:`ChartReading` for a chart."""
 
     rgb: np.ndarray
     xy: np.ndarray
@@ -102,7 +102,7 @@ def reading(rgb, space, source: str, details=None, warnings=(), chart=None) -> L
     cct, duv = cct_duv(xy)
     rgb.flags.writeable = False
     xy.flags.writeable = False
-    return LightReading(rgb, xy, cct, duv, source, dict(details or {}), tuple(warnings), chart)
+    return LightReading(rgb, xy, cct, duv, source, _plain(dict(details or {})), tuple(warnings), chart)
 
 
 def cct_duv(xy) -> tuple[float, float]:
