@@ -38,7 +38,8 @@ class ChartReading:
 class LightReading:
     """The light of a plate: ``rgb`` (3,) in the working space with Y = 1; ``xy`` (2,) CIE 1931; ``cct`` (K)
     and ``duv`` (Ohno 2013; NaN outside its range); ``source`` ("chart", "region", "estimate:grey-edge");
-    ``details`` (JSON values only: lists, numbers, None for NaN); ``warnings``; ``chart`` the :class:`ChartReading` for a chart."""
+    ``details`` (JSON values only: lists, numbers, None for NaN); ``warnings``; ``chart`` the
+    :class:`ChartReading` for a chart."""
 
     rgb: np.ndarray
     xy: np.ndarray
