@@ -5,6 +5,7 @@
 import { ServiceError, apiKey, call, onActivity, setApiKey, setConcurrency } from "./api.js";
 import { applyCommand, numberText, relitName } from "./command.js";
 import { LIGHTS, buildLight, lightText, options, save, showLight } from "./controls.js";
+import { installLight } from "./light.js"; // issue 23: the old light measured on the image
 
 const $ = (id) => document.getElementById(id);
 const DEFAULT_METHODS = ["classical", "bilinear", "cat:cat16", "auto"]; // each works with r,g,b lights
@@ -509,6 +510,7 @@ async function main() {
   buildLight("from");
   buildLight("to");
   wire();
+  installLight(() => state.file); // light.js: the eyedropper and "Find the chart"
   if (apiKey()) $("api-key").placeholder = "a key is set for this tab";
   await track(
     connect().catch((error) => {
