@@ -84,3 +84,20 @@ def test_chart_fit_from_a_region_or_without_a_chart_is_one_line_and_writes_nothi
     res = _run("apply", str(src), "-o", str(out), "--from", "D65", "--to", "A", "--method", "chart-fit:rootpoly")
     assert res.returncode == 2 and "needs a chart" in res.stderr and not out.exists()
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_ocio_export_of_a_chart_fit_measured_on_a_plate_is_its_matrix(plate, reading, tmp_path):
+    import re
+
+    src = tmp_path / "plate.exr"
+    _write_exr(src, plate.pixels)
+    out = tmp_path / "looks"
+    res = _run("ocio", "export", "--from", "chart", "--plate", str(src), "--to", "A", "--method", "chart-fit",
+               "--name", "plate_chart", "--clf-only", "-o", str(out))  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    text = (out / "plate_chart.clf").read_text()
+    values = re.search(r"<Array dim=\"3 3\">(.*?)</Array>", text, re.S).group(1).split()
+    planned = relight.plan_relight(reading.triple(), "A", method="chart-fit", chart=Chart.of(reading))
+    np.testing.assert_allclose(np.array(values, float).reshape(3, 3), planned.matrix, rtol=1e-6, atol=1e-9)
+    res = _run("ocio", "export", "--from", "chart", "--to", "A", "--method", "chart-fit", "-o", str(tmp_path / "x"))
+    assert res.returncode == 2 and "give it with --plate IMAGE" in res.stderr

@@ -23,13 +23,35 @@ def looks_of(args) -> list:
     common = dict(
         space=args.space, method=args.method, coefficients=args.coefficients, alpha=args.alpha, blend=args.blend
     )
-    looks = [
-        Look(RelightRequest(s, t, **common), names[i] if names else None)
-        for i, (s, t) in enumerate(zip(sources, targets, strict=True))
-    ]
+    looks = []
+    for i, (s, t) in enumerate(zip(sources, targets, strict=True)):
+        source, chart = _measured(args, s)  # --from chart|region:...|estimate: measured on --plate
+        looks.append(Look(RelightRequest(source, t, chart=chart, **common), names[i] if names else None))
     if args.preset:
         looks += load_preset(args.preset)
     return looks
+
+
+def _measured(args, source) -> tuple:
+    """``(source, chart)`` of a relight: a ``--from chart|region:...|estimate`` measured on ``--plate`` (its
+    r,g,b, and for chart-fit the chart found), else the light as given and no chart."""
+    from ..light import is_plate_light
+
+    if not is_plate_light(source):
+        return source, None
+    if not getattr(args, "plate", None):
+        raise UsageError(f"--from {source} is measured on an image: give it with --plate IMAGE")
+    from ..methods import get as get_method
+    from ..methods.chart import Chart
+    from .light import plate_light
+
+    try:
+        needs_chart = get_method(args.method).needs == "chart"
+    except ValueError:  # an unknown method: the export's check names it
+        needs_chart = False
+    reading, _ = plate_light(args.plate, source, space=args.space, config=args.config)
+    print(f"relight: old light from {reading.source} of {args.plate}: {reading.triple()}", file=sys.stderr)
+    return reading.triple(), Chart.of(reading) if needs_chart and reading.chart is not None else None
 
 
 def _options(args) -> dict:

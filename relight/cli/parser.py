@@ -236,6 +236,12 @@ def _ocio(sub) -> None:
     _bilinear_controls(e, "bilinear: ")
     e.add_argument("--name", action="append", help="look name (letters, digits, _ . -), one per --from/--to")
     e.add_argument("--preset", help="a JSON or YAML list of relights: {from, to, space, method, name, ...}")
+    e.add_argument(
+        "--plate",
+        metavar="IMAGE",
+        help="the image a --from chart, region:X,Y,W,H or estimate[:METHOD] is measured on (chart-fit: fitted on "
+        "its chart)",
+    )
     e.add_argument("--preview-view", action="store_true", help="add a view per look to the default display")
     _ocio_export_options(e, OCIO_EXTEND_HELP)
     e.set_defaults(run=cmd_export)
