@@ -41,6 +41,9 @@ BLOWN_UP = 10.0
 #: :data:`SLOW_STRIDE`-th pair of each task only (the row's ``pairs`` says how many), and not in quick runs.
 SLOW = ("spectral-fit:de2000",)
 SLOW_STRIDE = 10
+#: Methods that fit per plate in a tenth of a second or more (chart-fit's ΔE00 refinement): every pair in
+#: quick runs, every :data:`SLOW_STRIDE`-th pair in full ones (the row's ``pairs`` says how many).
+STRIDED = ("chart-fit",)
 #: The chart in the plate for the chart fits: its reflectances and its relative noise (seeded).
 CHART_SURFACES, CHART_NOISE, CHART_SEED = "ColorChecker N Ohta", 0.005, 2004
 MODES = ("spectral", "rgb")
@@ -182,6 +185,8 @@ def run(quick: bool = False, log=print) -> dict:
                 if v["label"] in SLOW:
                     if quick:
                         continue
+                    pairs = pairs[::SLOW_STRIDE]
+                elif v["label"] in STRIDED and not quick:
                     pairs = pairs[::SLOW_STRIDE]
                 counter = collections.Counter()
                 row = _task(v, mode, pairs, lights, truths, set_labels, ws, counter)
