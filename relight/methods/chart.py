@@ -87,8 +87,10 @@ class Chart:
     @classmethod
     def of(cls, reading) -> Chart:
         """The chart of a :class:`relight.light.ChartReading` (or a LightReading holding one)."""
-        reading = getattr(reading, "chart", None) or reading
-        return cls(np.asarray(reading.patches), getattr(reading, "reference_name", None) or DEFAULT_REFERENCE)
+        chart = getattr(reading, "chart", reading)
+        if chart is None or getattr(chart, "patches", None) is None:
+            raise UsageError(f"{getattr(reading, 'source', 'this reading')} found no chart: use --from chart")
+        return cls(np.asarray(chart.patches), getattr(chart, "reference_name", None) or DEFAULT_REFERENCE)
 
     def array(self) -> np.ndarray:
         return np.array(self.patches, dtype=np.float64)
@@ -111,9 +113,10 @@ def reflectances(name: str, cmfs: str) -> np.ndarray | None:
         return out
     if name in colour.CCS_COLOURCHECKERS and len(colour.CCS_COLOURCHECKERS[name].data) == PATCHES:
         return None
-    known = [n for n, d in colour.SDS_COLOURCHECKERS.items() if len(d) == PATCHES and n == n.strip()]
-    known += [n for n, d in colour.CCS_COLOURCHECKERS.items() if len(d.data) == PATCHES]
-    raise UsageError(f"unknown chart reference {name!r}; colour-science's 24-patch charts: {', '.join(known)}")
+    known = [n for n, d in colour.SDS_COLOURCHECKERS.items() if len(d) == PATCHES and not n.islower()]
+    known += [n for n, d in colour.CCS_COLOURCHECKERS.items() if len(d.data) == PATCHES and not n.islower()]
+    listed = ", ".join(dict.fromkeys(known))
+    raise UsageError(f"unknown chart reference {name!r}; colour-science's 24-patch charts: {listed}")
 
 
 def _adapted(xyz: np.ndarray, white_xyz: np.ndarray, target_rgb: np.ndarray, space) -> np.ndarray:
