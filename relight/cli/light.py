@@ -182,7 +182,7 @@ def light_for_apply(args, check_request):
     kind, _ = check_how(args.source)
     try:
         needs_chart = get_method(args.method).needs == "chart"  # chart-fit: fitted on this chart (issue 23)
-    except ValueError:  # an unknown method: the request check names it
+    except ValueError:  # an unknown method: check_request names it
         needs_chart = False
     if needs_chart and kind != "chart":
         raise UsageError(f"{get_method(args.method).name} {NEEDS_CHART}")

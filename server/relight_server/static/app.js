@@ -14,6 +14,7 @@ import { applyCommand, numberText, relitName } from "./command.js";
 import { LIGHTS, buildLight, lightText, options, save, showLight } from "./controls.js";
 import { GPUView, IDENTITY, parseGrid } from "./gpu.js";
 import { bilinearMatrix, transferProblem } from "./operators.js";
+import { installLight } from "./light.js"; // issue 23: the old light measured on the image
 
 const $ = (id) => document.getElementById(id);
 const DEFAULT_METHODS = ["classical", "bilinear", "cat:cat16", "auto"]; // each works with r,g,b lights
@@ -777,6 +778,7 @@ async function main() {
   buildLight("from");
   buildLight("to");
   wire();
+  installLight(() => state.file); // light.js: the eyedropper and "Find the chart"
   if (apiKey()) $("api-key").placeholder = "a key is set for this tab";
   await track(
     connect().catch((error) => {
