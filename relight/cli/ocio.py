@@ -43,7 +43,7 @@ def _measured(args, source) -> tuple:
         raise UsageError(f"--from {source} is measured on an image: give it with --plate IMAGE")
     from ..methods import get as get_method
     from ..methods.chart import Chart
-    from .light import plate_light
+    from relight.files.plate import plate_light
 
     try:
         needs_chart = get_method(args.method).needs == "chart"

@@ -35,7 +35,7 @@ def _check(src: str, expected_format: str) -> None:
 
 
 def _measure(src: str, how: str, space: str, input_space: str | None, config: str | None):
-    from relight.cli.light import plate_light  # the reader `relight light` uses (see the report of issue 23)
+    from relight.files.plate import plate_light  # the reader `relight light` uses
 
     reading, pixels = plate_light(src, how, space=space, input_space=input_space, config=config)
     return reading, pixels.shape
