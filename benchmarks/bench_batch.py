@@ -76,7 +76,8 @@ def run_batch(pattern, out, settings, jobs, scheduler, count):
     shutil.rmtree(out, ignore_errors=True)
     todo, _ = frames.tasks([pattern], out + "/", f"1001-{1000 + count}")
     manifest = Manifest.for_tasks(todo)
-    summary = batch.run(todo, settings, jobs=jobs, scheduler=scheduler, make_folders=True, manifest=manifest)
+    options = batch.BatchOptions(jobs=jobs, scheduler=scheduler, make_folders=True)
+    summary = batch.run(todo, settings, options, manifest=manifest)
     assert summary.done == count, summary.line()
     return summary.seconds
 

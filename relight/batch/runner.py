@@ -117,32 +117,40 @@ def _sigterm_interrupts():
         signal.signal(signal.SIGTERM, previous)
 
 
+@dataclass(frozen=True)
+class BatchOptions:
+    """How a batch runs: ``jobs`` frames at a time (``scheduler``: a Dask cluster instead), ``overwrite``
+    outputs (``replace``: outputs that may be replaced without it), ``fail_fast``, ``make_folders``, and what
+    it says (``debug``: tracebacks, ``verbose``: each plan)."""
+
+    jobs: int = 1
+    scheduler: str | None = None
+    overwrite: bool = False
+    fail_fast: bool = False
+    make_folders: bool = False
+    replace: frozenset = frozenset()
+    debug: bool = False
+    verbose: bool = False
+
+
 def run(
     todo: list[Task],
     settings: RelightRequest,
+    options: BatchOptions = BatchOptions(),  # frozen: one shared default is safe
     *,
-    jobs: int = 1,
-    scheduler: str | None = None,
-    overwrite: bool = False,
-    fail_fast: bool = False,
-    make_folders: bool = False,
     skipped: list[Task] = (),
     done: list[Task] = (),
     manifest: Manifest | None = None,
-    replace=frozenset(),
     planner: Planner | None = None,
     progress: Progress | None = None,
-    debug: bool = False,
-    verbose: bool = False,
 ) -> Summary:
     """Relight every task; failures are reported and the others go on (``fail_fast`` stops at the first).
 
-    ``jobs == 1`` and no ``scheduler``: in this process; ``jobs > 1``: a :class:`relight.batch.pool.WorkerPool`
+    ``options.jobs == 1`` and no ``scheduler``: in this process; ``jobs > 1``: a :class:`relight.batch.pool.WorkerPool`
     of processes (a worker that dies fails only its frame); ``scheduler`` ``"dask"``: a local Dask cluster of
     ``jobs`` workers, else the address of a Dask scheduler. Every one runs
     :func:`relight.batch.executors.process_frame`. ``skipped`` (outputs that exist) and ``done`` (by the manifest)
-    are counted skipped. With a ``manifest``, each frame done is appended to it. ``replace``: outputs that
-    may be replaced without ``overwrite``.
+    are counted skipped. With a ``manifest``, each frame done is appended to it.
 
     A :class:`relight.errors.UsageError` met while planning in this process stops the batch (it is raised).
     Ctrl-C or SIGTERM raise :class:`Interrupted`, with the summary so far; the frames in flight are lost,
@@ -173,12 +181,12 @@ def run(
                 reported.add(w)
                 progress.message(f"relight: warning: {safe_text(w)}")
         progress.update(result)
-        if not result.ok and debug and result.traceback:
+        if not result.ok and options.debug and result.traceback:
             progress.message(result.traceback.rstrip())
 
     def planned_here(known: int) -> None:
         for _, recipe in planner.created[known:]:
-            if verbose:
+            if options.verbose:
                 progress.message(recipe.description)
 
     for task in done:
@@ -189,8 +197,7 @@ def run(
     try:
         with _sigterm_interrupts():
             if todo:
-                _execute(todo, planner, jobs, scheduler, overwrite, make_folders, fail_fast, manifest, replace,
-                         report, planned_here, summary)  # fmt: skip
+                _execute(todo, planner, options, manifest, report, planned_here, summary)
     except KeyboardInterrupt as exc:
         import signal
 
@@ -222,14 +229,14 @@ def _plan_ahead(todo: list[Task], planner: Planner, planned_here) -> None:
             break
 
 
-def _execute(todo, planner, jobs, scheduler, overwrite, make_folders, fail_fast, manifest, replace, report,
-             planned_here, summary) -> None:  # fmt: skip
+def _execute(todo, planner, options: BatchOptions, manifest, report, planned_here, summary) -> None:
     from collections import deque
     from concurrent.futures import FIRST_COMPLETED, wait
 
     from relight.batch.executors import Job, open_executor, outcome
     from relight.batch.pool import cores
 
+    jobs, scheduler, fail_fast = options.jobs, options.scheduler, options.fail_fast
     jobs = max(1, jobs if scheduler else min(jobs, len(todo)))
     if jobs > 1 or scheduler is not None:
         _plan_ahead(todo, planner, planned_here)
@@ -246,8 +253,8 @@ def _execute(todo, planner, jobs, scheduler, overwrite, make_folders, fail_fast,
                     task,
                     planner.settings,
                     recipes,
-                    overwrite=overwrite or task.output in replace,
-                    make_folders=make_folders,
+                    overwrite=options.overwrite or task.output in options.replace,
+                    make_folders=options.make_folders,
                     record=manifest is not None,
                     threads=executor.job_threads,
                     in_process=executor.in_process,

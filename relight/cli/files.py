@@ -122,22 +122,18 @@ def cmd_apply(args) -> int:
     jobs = args.jobs or cores()
     progress = runner.BatchProgress(len(todo) + len(skipped) + len(done), quiet=args.quiet)
     try:
-        summary = runner.run(
-            todo,
-            request,
+        options = runner.BatchOptions(
             jobs=jobs,
             scheduler=args.scheduler,
             overwrite=args.overwrite,
             fail_fast=args.fail_fast,
             make_folders=make_folders,
-            skipped=skipped,
-            done=done,
-            manifest=manifest,
-            replace=ours,
-            planner=planner,
-            progress=progress,
+            replace=frozenset(ours),
             debug=args.debug,
             verbose=args.verbose,
+        )
+        summary = runner.run(
+            todo, request, options, skipped=skipped, done=done, manifest=manifest, planner=planner, progress=progress
         )
     except runner.Interrupted as exc:
         import signal

@@ -41,9 +41,10 @@ def _measured(args, source) -> tuple:
         return source, None
     if not getattr(args, "plate", None):
         raise UsageError(f"--from {source} is measured on an image: give it with --plate IMAGE")
+    from relight.files.plate import plate_light
+
     from ..methods import get as get_method
     from ..methods.chart import Chart
-    from relight.files.plate import plate_light
 
     try:
         needs_chart = get_method(args.method).needs == "chart"
