@@ -110,6 +110,23 @@ def test_stability_never_leaks_nan_and_hdr_scales_exactly(quick):
             assert r["failure_rate"] == 0, r
 
 
+def test_hard_lights_are_refused_warned_or_bounded(quick):
+    """The hard-light study (issue 22): no plan amplifies a grey past the limit or misses white without a
+    warning, a light to itself is the identity, no raw error; its table and figure are written."""
+    out, result = quick
+    rows = result["hard_lights"]["rows"]
+    assert {r["light_class"] for r in rows} >= {"narrow-band", "out-of-locus", "near-zero cone", "invisible"}
+    for r in rows:
+        assert r["silent_over_100"] == r["silent_white_not_mapped"] == 0, r
+        assert r["identity_broken"] == r["raw_errors"] == 0, r
+        if r["light_class"] == "invisible":
+            assert r["refused"] == r["cases"] > 0, r
+    assert sum(r["refused"] for r in rows) and sum(r["warned"] for r in rows)
+    assert (out / "hard_lights.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "refused/warned/cases" in (out / "hard_lights.md").read_text()
+    assert len((out / "hard_lights.csv").read_text().splitlines()) == len(rows) + 1
+
+
 def test_pareto_front():
     from relight.bench.chart import pareto
 

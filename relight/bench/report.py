@@ -1,4 +1,5 @@
-"""Markdown tables from a bench.json (``python -m relight.bench.report DIR/bench.json``), for docs/."""
+"""Markdown tables from a bench.json (``python -m relight.bench.report DIR/bench.json``), or the stability
+table alone from a stability.json (``relight bench --stability-only``), for docs/."""
 
 from __future__ import annotations
 
@@ -80,11 +81,15 @@ def tables(result: dict) -> str:
         f"| {r['engine']} | {r['s'] * 1e3:.2f} | {r['mpix_s']:.1f} | {r['time_vs_engine']:.2f} |"
         for r in result["speed"]["side_by_side"]
     ]
+    return "\n".join([*out, "", stability_table(result)])
+
+
+def stability_table(result: dict) -> str:
+    """The stability study's table: failure rate per condition and method (``rN``: refused N times)."""
     rows = result["stability"]["rows"]
     methods = list(dict.fromkeys(r["method"] for r in rows if r["condition"] != "conditioning"))
     conds = list(dict.fromkeys(r["condition"] for r in rows if r["condition"] != "conditioning"))
-    out += [
-        "",
+    out = [
         "| condition | " + " | ".join(methods) + " | what the engine does |",
         "|---|" + "---:|" * len(methods) + "---|",
     ]
@@ -95,11 +100,11 @@ def tables(result: dict) -> str:
             if not rs:
                 cells.append("n/a")
                 continue
-            fail = sum(r["failure_rate"] or 0 for r in rs) / len(rs)
+            fail = sum(r.get("failure_rate") or 0 for r in rs) / len(rs)
             refused = sum(r.get("refused", 0) for r in rs)
             cell = f"{fail:.1%}"
             if c == "near-monochromatic light":
-                cell += f" ({sum(r['gross_rate'] or 0 for r in rs) / len(rs):.0%})"
+                cell += f" ({sum(r.get('gross_rate') or 0 for r in rs) / len(rs):.0%})"
             if refused:
                 cell += f" r{refused}"
             cells.append(cell)
@@ -109,4 +114,6 @@ def tables(result: dict) -> str:
 
 if __name__ == "__main__":
     with open(sys.argv[1]) as f:
-        print(tables(json.load(f)))
+        result = json.load(f)
+    # a stability.json (relight bench --stability-only) has the stability study alone
+    print(tables(result) if "accuracy" in result else stability_table(result))
