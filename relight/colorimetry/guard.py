@@ -53,6 +53,10 @@ LOCUS_SLACK = 1e-4
 #: refused: no relight amplifies a neutral pixel ten thousand times beyond the lights' luminance ratio.
 GAIN_LIMIT = 100.0
 REFUSED_GAIN = 1e4
+#: How far (relative to its largest channel) a plan may take the old light's white from the new light's
+#: without a warning: every method maps it exactly but Smits' spectra (1.9e-4 for D65 -> A) and the
+#: regularised quotients (which warn already).
+WHITE_TOLERANCE = 1e-3
 #: A chromatic adaptation's largest cone gain (new over old cone response, beyond the luminance ratio)
 #: above which it is refused: the old light's response in that cone is tiny.
 CONE_GAIN_LIMIT = GAIN_LIMIT
@@ -367,13 +371,30 @@ def grey_gain(plan, source, target, space) -> float:
     return gain if np.isfinite(gain) else float("inf")
 
 
+def white_error(plan, source, target) -> float:
+    """How far a plan takes the old light's white from the new light's, relative to its largest channel
+    (0 for every method but the regularised ones and Smits' spectra); NaN for light maps."""
+    if getattr(source, "map", None) is not None or getattr(target, "map", None) is not None:
+        return float("nan")
+    s, t = np.asarray(source.rgb, np.float64), np.asarray(target.rgb, np.float64)
+    with np.errstate(all="ignore"):
+        out = plan.matrix @ s if plan.matrix is not None else np.asarray(plan.per_pixel(s[None]), np.float64)[0]
+        err = float(np.abs(out - t).max() / np.abs(t).max())
+    return err if np.isfinite(err) else float("inf")
+
+
 def check_plan(plan, source, target, space, method: str) -> tuple[str, ...]:
     """Warnings for a planned relight, or an :class:`UnstableRelight`: its grey gain (:func:`grey_gain`)
-    above :data:`REFUSED_GAIN` is refused, above :data:`GAIN_LIMIT` warned."""
+    above :data:`REFUSED_GAIN` is refused, above :data:`GAIN_LIMIT` warned; a white that misses the new
+    light's by more than :data:`WHITE_TOLERANCE` (:func:`white_error`) is warned."""
     gain = grey_gain(plan, source, target, space)
-    if np.isnan(gain) or gain <= GAIN_LIMIT:
-        return ()
     pair = f"from {label(source)} to {label(target)} in {space.name}"
+    white = white_error(plan, source, target)
+    notes = ()
+    if white > WHITE_TOLERANCE:
+        notes = (f"{method} {pair} takes the old light's white {white:.2g} (relative) off the new light's",)
+    if np.isnan(gain) or gain <= GAIN_LIMIT:
+        return notes
     if gain > REFUSED_GAIN:
         raise UnstableRelight(
             f"{method} {pair} amplifies a grey {gain:.3g} times beyond the lights' scale (the limit is "
@@ -382,6 +403,7 @@ def check_plan(plan, source, target, space, method: str) -> tuple[str, ...]:
     return (
         f"{method} {pair} amplifies a grey {gain:.3g} times beyond the lights' scale (over "
         f"{GAIN_LIMIT:g}): noise and out-of-gamut colours are amplified alike",
+        *notes,
     )
 
 
