@@ -277,7 +277,7 @@ def api_outcome(source, target, space, method) -> tuple[str, tuple[str, ...]]:
     """("refused", (message,)) or ("planned", warnings) through the API."""
     try:
         return "planned", plan_relight(source, target, space=space, method=method).plan.warnings
-    except UsageError as exc:
+    except ValueError as exc:  # UsageError, and the engine's own one-line ValueErrors (a method needs SPDs)
         return "refused", (str(exc),)
 
 
@@ -295,3 +295,34 @@ def test_the_command_line_gives_the_apis_outcome(case, capsys, exr, tmp_path):
     else:
         assert rc == 0, err
         assert [line for line in err.splitlines() if "warning" in line] == [f"relight: warning: {t}" for t in texts]
+
+
+def study_cases() -> list[tuple[str, str, str, str]]:
+    """The quick hard-light study's cases a command line takes as text (names, CCTs, r,g,b), light -> D65."""
+    from relight.bench import hard_lights
+
+    ws = relight.working_space("lin_rec709")
+    texts = [
+        light if isinstance(light, str) else ",".join(repr(float(v)) for v in light)
+        for lights in hard_lights.light_classes(ws, quick=True).values()
+        for light in lights.values()
+        if isinstance(light, (str, tuple))
+    ]
+    methods = [m.name for m in relight.methods() if m.name not in hard_lights.SLOW]
+    return [(text, "D65", "lin_rec709", m) for text in texts for m in methods]
+
+
+def test_every_text_case_of_the_study_has_the_apis_outcome_on_the_command_line(capsys, exr, tmp_path):
+    cases = study_cases()
+    assert len(cases) > 100
+    for source, target, space, method in cases:
+        kind, texts = api_outcome(source, target, space, method)
+        out = tmp_path / "o.exr"
+        argv = ["apply", str(exr), "-o", str(out), "--overwrite", f"--from={source}", "--to", target]
+        rc, err = run_cli(capsys, *argv, "--space", space, "--method", method, "--input-space", space)
+        case = (source, method)
+        if kind == "refused":
+            assert rc == 2 and err.strip() == f"relight: error: {texts[0]}", case
+        else:
+            assert rc == 0, (case, err)
+            assert [x for x in err.splitlines() if "warning" in x] == [f"relight: warning: {t}" for t in texts], case

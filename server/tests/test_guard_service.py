@@ -29,11 +29,10 @@ CASES = [
 
 def api_outcome(source, target, space, method) -> tuple[str, list[str]]:
     from relight.engine import plan_relight
-    from relight.errors import UsageError
 
     try:
         return "planned", list(plan_relight(source, target, space=space, method=method).plan.warnings)
-    except UsageError as exc:
+    except ValueError as exc:  # UsageError, and the engine's own one-line ValueErrors (a method needs SPDs)
         return "refused", [str(exc)]
 
 
@@ -67,3 +66,27 @@ def test_the_relight_endpoint_refuses_and_warns_as_the_api_does(server, tmp_path
     code, headers, _ = server.post(f"/v1/relight?{query(*warned, input_space='lin_rec709')}", path.read_bytes())
     assert code == 200
     assert "outside the spectral locus" in {k.lower(): v for k, v in headers.items()}["x-relight-warnings"]
+
+
+def test_every_text_case_of_the_study_has_the_apis_outcome_on_the_service(server):
+    import relight
+    from relight.bench import hard_lights
+
+    ws = relight.working_space("lin_rec709")
+    texts = [
+        light if isinstance(light, str) else ",".join(repr(float(v)) for v in light)
+        for lights in hard_lights.light_classes(ws, quick=True).values()
+        for light in lights.values()
+        if isinstance(light, (str, tuple))
+    ]
+    methods = [m.name for m in relight.methods() if m.name not in hard_lights.SLOW]
+    for text in texts:
+        for method in methods:
+            case = (text, "D65", "lin_rec709", method)
+            kind, expected = api_outcome(*case)
+            code, _, body = server.get(f"/v1/plan?{query(*case)}")
+            doc = json.loads(body)
+            if kind == "refused":
+                assert code == 400 and doc["detail"] == expected[0], (case, doc)
+            else:
+                assert code == 200 and doc["warnings"] == expected, (case, doc)
