@@ -5,6 +5,10 @@ multiplies them by the new one. With global lights every method is one 3x3 matri
 space; conversions from and to the pixels' own colour space are folded into it when that space is
 linear, so the whole relight is one pass of :func:`relight.apply_matrix`. Image-map lights and encoded
 colour spaces take the per-pixel path.
+
+Every plan goes through :func:`guarded_plan`, the one place the engine runs the light check of
+:mod:`relight.colorimetry.guard`: the API, the command line, the batch runner, the OCIO export and the
+service therefore refuse, warn about or short-circuit (a light to itself) the same lights alike.
 """
 
 from __future__ import annotations
@@ -170,8 +174,7 @@ def guarded_plan(method, source, target, ctx: Context) -> Plan:
     (:mod:`relight.colorimetry.guard`): each light checked, a light to itself the identity (exactly, for
     every method), the method's own conditioning test, no raw numpy error, the plan's grey gain checked.
     Warnings go into ``plan.warnings``; a refusal is an :class:`~relight.errors.UnstableRelight`."""
-    check = None if method.check is None else (lambda s, t: method.check(s, t, ctx))
-    notes = guard.check_lights(source, target, ctx.space, method.name, cmfs=ctx.cmfs, method_check=check)
+    notes = guard.check_lights(source, target, ctx.space, method.name, cmfs=ctx.cmfs)  # the plan runs method.check
     if guard.same_light(source, target):
         return Plan(f"identity: the old and new lights are the same light ({source.name})", np.eye(3), None, notes)
     try:
