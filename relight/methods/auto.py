@@ -22,6 +22,11 @@ error is a mean CIEDE2000 over the 238 measured *training* reflectances
   :data:`NEAR_WHITE_UV` of white or of each other, else bilinear.
 - ``method_options={"matrix_only": True}`` (what ``relight ocio export`` asks for): only candidates that
   give one 3x3 matrix, which an OCIO transform holds exactly.
+- **Bounded first** (:func:`bounded`): before any scoring, every candidate is planned for the actual pair;
+  one that cannot plan is dropped, and so is one whose grey gain
+  (:func:`relight.colorimetry.guard.grey_gain`) exceeds :data:`relight.colorimetry.guard.GAIN_LIMIT` while
+  another stays within it (if none does, the one of least gain is kept); the reason ends with what was
+  dropped and why. Cross-validated fits that cannot be made score infinite, never raise.
 
 The rule (:func:`choose`), with SPDs: the cheapest candidate whose expected error is at most
 ``max(tolerance, (1 + MARGIN) x best)`` (``method_options={"tolerance": ...}``, default
