@@ -326,3 +326,22 @@ def test_every_text_case_of_the_study_has_the_apis_outcome_on_the_command_line(c
         else:
             assert rc == 0, (case, err)
             assert [x for x in err.splitlines() if "warning" in x] == [f"relight: warning: {t}" for t in texts], case
+
+
+def test_the_ocio_export_refuses_what_the_api_refuses(capsys, tmp_path):
+    """It wrote a CLF with entries down to -7720 for this CAT16 relight before."""
+    kind, texts = api_outcome("0.2,-0.05,0.1", "D65", "lin_rec709", "cat:cat16")
+    rc, err = run_cli(
+        capsys,
+        "ocio",
+        "export",
+        "--from=0.2,-0.05,0.1",
+        "--to",
+        "D65",
+        "--method",
+        "cat:cat16",
+        "-o",
+        str(tmp_path / "x"),
+    )
+    assert kind == "refused" and rc == 2 and err.strip() == f"relight: error: {texts[0]}"
+    assert not (tmp_path / "x").exists() or not any((tmp_path / "x").iterdir())
