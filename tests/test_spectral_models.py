@@ -92,3 +92,44 @@ def test_tolerance_zero_picks_the_full_model_and_a_loose_one_rgb(setups, rec709)
     choice = chooser.choose_radiosity(s.scene, s.spectra, 1.0, rec709)
     assert [e.cost for e in choice.tried] == sorted(e.cost for e in choice.tried)
     assert "estimated max dE00" in choice.describe()[0]
+
+
+# --- what the adaptive model costs: the chooser reuses the scene's own form factors and G-buffer ----------
+
+
+def test_coarse_benches_aggregate_the_fine_form_factors(setups):
+    """Each coarse cell's form factors are the area-weighted mean of its fine patches': what leaves a cell
+    is what left its patches (row sums kept), and reciprocity A_I F_IJ = A_J F_JI holds as for the fine."""
+    s = setups[("lounge", "white")]
+    cells, F = chooser.aggregate(s.scene, 3.0, s.patches, s.F)
+    assert 1 < len(cells) < len(s.patches) and F.shape == (len(cells), len(cells))
+    fine_rows = s.F.sum(axis=1)
+    assert F.sum(axis=1).min() >= fine_rows.min() - 1e-12 and F.sum(axis=1).max() <= fine_rows.max() + 1e-12
+    # the area of every fine patch went to one cell
+    assert np.isclose(cells.area.sum(), s.patches.area.sum(), rtol=0.05)
+    af, ac = s.patches.area[:, None] * s.F, cells.area[:, None] * F
+    assert np.abs(ac - ac.T).max() <= 1.5 * np.abs(af - af.T).sum() + 1e-9  # no worse than the fine asymmetry
+    with pytest.raises(ValueError):
+        chooser.aggregate(scene.cornell(), 3.0, s.patches, s.F)  # another scene's patches
+
+
+@pytest.mark.parametrize("key", LIGHTS, ids=lambda k: "-".join(k))
+def test_the_chooser_on_the_scenes_own_form_factors_meets_its_tolerance(setups, key, rec709):
+    s = setups[key]
+    ref, _ = study.full_solution(s)
+    choice = chooser.choose_radiosity(s.scene, s.spectra, 1.0, rec709, fine=(s.patches, s.F))
+    measured = s.delta_e(s.solve(choice.rep)[0], ref).max()
+    assert choice.estimate <= 1.0 and measured <= 1.0, (choice.rep.name, choice.estimate, measured)
+    assert choice.rep.cost < 76
+
+
+@pytest.mark.parametrize("light", ["white", "cornell"])
+def test_a_model_composed_from_a_g_buffer_is_the_model_rendered(light, rec709):
+    sc = scene.cornell()
+    sp = reps.scene_spectra(sc, light)
+    r = direct.DirectRenderer(sc, (48, 48), light_samples=1)
+    gbuffer = r.render(reps.classical(sp))
+    for rep in (reps.full(sp), reps.bilinear(sp, rec709), reps.samples(sp, 5, reps.paths(sp, 1))):
+        drawn = r.render(rep)["rgb"]
+        composed = direct.compose(gbuffer, rep, r.light_quad.emission)
+        np.testing.assert_allclose(composed, drawn, rtol=1e-5, atol=1e-5 * float(drawn.max()))

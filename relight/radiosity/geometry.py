@@ -25,11 +25,18 @@ class Patches:
 
     @property
     def normal(self) -> np.ndarray:
-        return np.array([q.normal for q in self.quads])
+        n = self._cross()
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
 
     @property
     def area(self) -> np.ndarray:
-        return np.array([q.area for q in self.quads])
+        return np.linalg.norm(self._cross(), axis=1)
+
+    def _cross(self) -> np.ndarray:
+        """(P, 3): each parallelogram's edge vectors crossed, as :class:`Quad` does one at a time (vectorised:
+        a patch's area is read on every solve)."""
+        c = self.corners
+        return np.cross(c[:, 1] - c[:, 0], c[:, 3] - c[:, 0])
 
     @property
     def centre(self) -> np.ndarray:

@@ -81,15 +81,16 @@ def _pick(specs, build, estimate, tolerance: float) -> tuple[reps.Representation
     order = sorted(specs, key=reps.cost_of)  # stable: equal costs keep the candidates' order
     tried: list[Estimate] = []
     i = 0
-    while i < len(order):
+    while i < len(order):  # by cost; the candidates of one cost built only as long as none has passed
         cost = reps.cost_of(order[i])
         same = [s for s in order[i:] if reps.cost_of(s) == cost]
         i += len(same)
-        group = [Estimate(r, 0.0 if r.name == reps.FULL else estimate(r)) for r in map(build, same) if r is not None]
-        tried += group
-        ok = [e for e in group if e.error <= tolerance]
-        if ok:
-            return ok[0].rep, ok[0].error, tried
+        for rep in map(build, same):  # in CANDIDATES order: the first within the tolerance wins its cost
+            if rep is None:
+                continue
+            tried.append(Estimate(rep, 0.0 if rep.name == reps.FULL else estimate(rep)))
+            if tried[-1].error <= tolerance:
+                return rep, tried[-1].error, tried
     raise AssertionError("the full model always qualifies")  # pragma: no cover
 
 
@@ -162,13 +163,18 @@ def choose_direct(
 
 
 class Coarse:
-    """The scene on a coarse mesh with analytic form factors: the radiosity chooser's test bench."""
+    """The scene on a coarse mesh with analytic form factors: the radiosity chooser's test bench. With
+    ``fine`` (the patches and form factors the scene will be solved with), the coarse cells' form factors
+    are those of the fine patches in them, aggregated (:func:`aggregate`): no form factor is computed."""
 
-    def __init__(self, scene, sp: reps.SceneSpectra, size: float):
+    def __init__(self, scene, sp: reps.SceneSpectra, size: float, fine=None):
         from ..radiosity import formfactors, geometry
 
-        self.patches = geometry.mesh(scene, size)
-        self.F = formfactors.analytic(self.patches, k=3)
+        if fine is None:
+            self.patches = geometry.mesh(scene, size)
+            self.F = formfactors.analytic(self.patches, k=3)
+        else:
+            self.patches, self.F = aggregate(scene, size, *fine)
         self.sp = sp
         self.area, self.emission = self.patches.area, self.patches.emission
         self.mask = (self.emission == 0) & np.array([q.visible for q in self.patches.quads])
@@ -192,27 +198,89 @@ class Coarse:
         direct = solve.reflect(R, self.F @ E)
         return B @ rep.to_rgb, (B - E - direct) @ rep.to_rgb
 
+    def white_y(self, cm, ref_B) -> float:
+        """Lab's white for this bench: its reference's 99th percentile luminance (once per reference)."""
+        if getattr(self, "_white", (None,))[0] is not ref_B:
+            self._white = (ref_B, float(np.percentile(cm.xyz(ref_B[self.mask])[:, 1], 99)))
+        return self._white[1]
+
     def errors(self, rep, reference) -> float:
-        cm = self.sp.cm
-        B, indirect = self.radiance(rep)
-        ref_B, ref_indirect = reference
-        white_y = float(np.percentile(cm.xyz(ref_B[self.mask])[:, 1], 99))
-        de = [cm.delta_e00(x[self.mask], r[self.mask], white_y) for x, r in ((B, ref_B), (indirect, ref_indirect))]
-        return float(max(d.max() for d in de))
+        return _largest_errors(self.sp.cm, [(self, self.radiance(rep), reference)])[0]
 
 
-def choose_radiosity(scene, sp: reps.SceneSpectra, tolerance: float = 1.0, K=None, candidates=CANDIDATES) -> Choice:
-    """The representation for a radiosity solution of ``scene`` under ``sp``'s light."""
+def _largest_errors(cm, runs) -> list[float]:
+    """Per (bench, (B, indirect), reference) of ``runs``: the largest ΔE00 of the radiosity and of its
+    indirect part over the bench's mask, each bench in its reference's white. One ΔE00 call for all of
+    them (RGB scaled by each white beforehand: Lab relative to white Y is the same), not one per array."""
+    got, ref, sizes = [], [], []
+    for bench, (B, indirect), (ref_B, ref_indirect) in runs:
+        white_y = bench.white_y(cm, ref_B)
+        for x, r in ((B, ref_B), (indirect, ref_indirect)):
+            got.append(x[bench.mask] / white_y)
+            ref.append(r[bench.mask] / white_y)
+        sizes.append(2 * int(bench.mask.sum()))
+    de = cm.delta_e00(np.concatenate(got), np.concatenate(ref), 1.0)
+    return [float(part.max()) for part in np.split(de, np.cumsum(sizes)[:-1])]
+
+
+def aggregate(scene, size: float, patches, F):
+    """The cells of :func:`relight.radiosity.geometry.mesh` (``scene``, ``size``) that hold at least one of
+    the fine ``patches`` (by its centre), and their form factors from the fine ones: F_IJ = Σ_{i∈I} A_i
+    Σ_{j∈J} F_ij / A_I, the area-weighted mean over I of the share of each patch's light that reaches J
+    (exact for the fine form factors: what the scene is solved with, occlusion included)."""
+    from ..radiosity import geometry
+
+    cells = geometry.mesh(scene, size)
+    centre, fine_area = patches.centre, patches.area  # (properties: computed once)
+    quads = scene.quads
+    edges = np.array([[np.linalg.norm(q.corners[i] - q.corners[0]) for i in (1, 3)] for q in quads])
+    split = np.maximum(1, np.ceil(edges / size)).astype(int)  # as mesh() splits: emitters stay whole
+    split[np.array([q.emission > 0 for q in quads])] = 1
+    first = np.concatenate([[0], np.cumsum(split.prod(axis=1))[:-1]])  # a quad's cells are consecutive in mesh()
+    c = np.array([q.corners for q in quads])
+    p0, u, v = c[:, 0], c[:, 1] - c[:, 0], c[:, 3] - c[:, 0]
+    normal = np.cross(u, v)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    d = centre[None] - p0[:, None]  # (Q, P, 3)
+    a = np.einsum("qpk,qk->qp", d, u) / (u * u).sum(axis=1)[:, None]
+    b = np.einsum("qpk,qk->qp", d, v) / (v * v).sum(axis=1)[:, None]
+    off = np.abs(np.einsum("qpk,qk->qp", d, normal))
+    scale = np.linalg.norm(np.cross(u, v), axis=1)[:, None]
+    same = np.array([patches.materials.index(q.material) for q in quads])[:, None] == patches.material[None]
+    on = same & (off < 1e-6 * np.sqrt(scale) + 1e-9) & (a >= 0) & (a <= 1) & (b >= 0) & (b <= 1)
+    if not on.any(axis=0).all() or int(first[-1] + split[-1].prod()) != len(cells):
+        raise ValueError("the fine patches do not lie on the scene's quads")
+    q = on.argmax(axis=0)  # the first scene quad each patch lies on
+    nu, nv = split[q, 0], split[q, 1]
+    iu = np.minimum((a[q, np.arange(len(q))] * nu).astype(int), nu - 1)
+    iv = np.minimum((b[q, np.arange(len(q))] * nv).astype(int), nv - 1)
+    cell_of = first[q] + iu * nv + iv  # Quad.split's order: u outer, v inner
+    used, index = np.unique(cell_of, return_inverse=True)
+    order = np.argsort(index, kind="stable")
+    starts = np.flatnonzero(np.r_[True, np.diff(index[order]) > 0])  # each cell's first patch, in ``order``
+    area = np.add.reduceat(fine_area[order], starts)
+    rows = np.add.reduceat((fine_area[:, None] * F)[order], starts, axis=0)  # Σ_{i∈I} A_i F_ij
+    coarse = np.add.reduceat(rows[:, order], starts, axis=1) / area[:, None]  # Σ_{j∈J}, per unit area of I
+    return geometry.from_quads(scene, [cells.quads[c] for c in used]), coarse
+
+
+def choose_radiosity(
+    scene, sp: reps.SceneSpectra, tolerance: float = 1.0, K=None, candidates=CANDIDATES, fine=None
+) -> Choice:
+    """The representation for a radiosity solution of ``scene`` under ``sp``'s light. ``fine``: the
+    (patches, form factors) it will be solved with, aggregated into the coarse benches (:func:`aggregate`)
+    rather than computed again."""
     t = time.perf_counter()
     fit = reps.paths(sp, 2)
     corners = np.concatenate([q.corners for q in scene.quads])
     diagonal = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0)))
-    benches = [Coarse(scene, sp, diagonal / 4), Coarse(scene, sp, diagonal / 2)]
+    benches = [Coarse(scene, sp, diagonal / 4, fine), Coarse(scene, sp, diagonal / 2, fine)]
     full = reps.full(sp)
     references = [b.radiance(full) for b in benches]
 
     def estimate(rep):
-        fine, coarse = (b.errors(rep, r) for b, r in zip(benches, references, strict=True))
+        runs = [(b, b.radiance(rep), r) for b, r in zip(benches, references, strict=True)]
+        fine, coarse = _largest_errors(sp.cm, runs)
         return fine + abs(fine - coarse)  # the coarse mesh's answer and, as its error bar, its change with the mesh
 
     rep, err, tried = _pick(candidates, builder(sp, K, fit), estimate, tolerance)

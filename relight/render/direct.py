@@ -160,6 +160,20 @@ class DirectRenderer:
         return self.read()
 
 
+def compose(frame: dict, rep, radiance: float) -> np.ndarray:
+    """The image :meth:`DirectRenderer.render` draws for ``rep``, from another render's G-buffer (any
+    representation's: G and the materials are the same for all): G · radiance · (R_m e) @ W per pixel,
+    plus the light's own colour where it is seen, as the fragment program computes it. No draw, no shadow
+    ray: what the adaptive model's image costs once the chooser has a G-buffer."""
+    from .chooser import material_colours
+
+    colours = np.vstack([material_colours(rep), np.zeros((1, 3))])  # row -1: nothing drawn
+    rgb = (frame["g"][..., None] * radiance) * colours[frame["material"]]
+    emitted = radiance * (rep.emit @ rep.to_rgb)
+    rgb += (frame["emission"] > 0)[..., None] * emitted
+    return rgb.astype(np.float32)
+
+
 def lit(frame: dict) -> np.ndarray:
     """Pixels of a surface that is not the light and receives some of it: where errors are measured."""
     return (frame["material"] >= 0) & (frame["emission"] == 0) & (frame["g"] > 0)

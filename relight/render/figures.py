@@ -172,6 +172,15 @@ def render(
             if name in frames:  # rendered for the chooser
                 progress.advance()
                 continue
+            if name == "adaptive":  # composed from the chooser's G-buffer: no second draw
+                t = time.perf_counter()
+                frames[name] = {
+                    **frames["classical"],
+                    "rgb": direct.compose(frames["classical"], rep, renderer.light_quad.emission),
+                }
+                seconds[name] = time.perf_counter() - t
+                progress.advance()
+                continue
             t = time.perf_counter()
             frames[name] = renderer.render(rep)
             seconds[name] = time.perf_counter() - t
@@ -246,7 +255,10 @@ def radiosity(
             space=colour_space(space), log=log, bar=bar,
         )  # fmt: skip
         sp = setup.spectra
-        models, choice = _models(sp, K, method, bands, lambda: chooser.choose_radiosity(setup.scene, sp, tolerance, K))
+        fine = (setup.patches, setup.F)  # the coarse benches aggregate these form factors: none computed again
+        models, choice = _models(
+            sp, K, method, bands, lambda: chooser.choose_radiosity(setup.scene, sp, tolerance, K, fine=fine)
+        )
     except RelightError:
         raise
     except ValueError as exc:

@@ -193,16 +193,42 @@ def _sample_fit(fit: np.ndarray, target: np.ndarray, idx) -> tuple[np.ndarray, f
 
 def _best_addition(fit: np.ndarray, target: np.ndarray, chosen: list[int]) -> int:
     """The sample whose addition to ``chosen`` leaves the smallest residual: every candidate at once, by
-    the normal equations of [chosen, i] (a tiny ridge keeps coincident samples solvable)."""
+    the normal equations of [chosen, i] (a tiny ridge keeps coincident samples solvable). The Gram matrix
+    and right-hand side of [chosen, i] are assembled from blocks shared by every candidate, and the
+    residual from the chosen columns and the candidate's, without an (n, k + 1) copy per candidate."""
     N = fit.shape[1]
     cand = np.array([i for i in range(N) if i not in chosen])
-    A = np.concatenate([np.broadcast_to(fit[:, chosen], (len(cand), *fit[:, chosen].shape)),
-                        fit.T[cand][:, :, None]], axis=2)  # fmt: skip
-    G = np.einsum("cnk,cnj->ckj", A, A)
-    G += (1e-12 * np.einsum("ckk->c", G)[:, None, None] + 1e-300) * np.eye(G.shape[1])  # zero columns too
-    W = np.linalg.solve(G, np.einsum("cnk,nd->ckd", A, target))
-    residual = ((np.einsum("cnk,ckd->cnd", A, W) - target) ** 2).sum(axis=(1, 2))
+    Fc, Fi = fit[:, chosen], fit[:, cand]  # (n, k), (n, c)
+    k = len(chosen)
+    G = np.empty((len(cand), k + 1, k + 1))
+    G[:, :k, :k] = Fc.T @ Fc
+    G[:, :k, k] = G[:, k, :k] = (Fc.T @ Fi).T
+    G[:, k, k] = (Fi * Fi).sum(axis=0)
+    G += (1e-12 * np.einsum("ckk->c", G)[:, None, None] + 1e-300) * np.eye(k + 1)  # zero columns too
+    rhs = np.empty((len(cand), k + 1, target.shape[1]))
+    rhs[:, :k] = Fc.T @ target
+    rhs[:, k] = Fi.T @ target
+    W = np.linalg.solve(G, rhs)
+    fitted = Fc @ W[:, :k] + Fi.T[:, :, None] * W[:, k][:, None, :]  # (c, n, 3)
+    residual = ((fitted - target) ** 2).sum(axis=(1, 2))
     return int(cand[residual.argmin()])
+
+
+_GREEDY: dict = {}  # id(fit) -> (fit, the samples added one at a time so far): one chooser's candidates share it
+
+
+def _greedy(fit: Paths, S: np.ndarray, T: np.ndarray, k: int) -> list[int]:
+    """The first ``k`` samples added one at a time (each the best addition to those before): the same for
+    every k, so computed once per ``fit`` and extended as larger k are asked for."""
+    held = _GREEDY.get(id(fit))
+    if held is None or held[0] is not fit:
+        if len(_GREEDY) > 8:
+            _GREEDY.clear()
+        held = _GREEDY[id(fit)] = (fit, [])
+    added = held[1]
+    while len(added) < k:
+        added.append(_best_addition(S, T, added))
+    return list(added[:k])
 
 
 def choose_samples(sp: SceneSpectra, k: int, fit: Paths, rounds: int = 2) -> tuple[int, ...]:
@@ -211,9 +237,7 @@ def choose_samples(sp: SceneSpectra, k: int, fit: Paths, rounds: int = 2) -> tup
     y = sp.cm.xyz(sp.cm.rgb(fit.spectra))[:, 1]
     S = fit.spectra / y[:, None]
     T = sp.cm.rgb(S)
-    chosen: list[int] = []
-    for _ in range(k):
-        chosen.append(_best_addition(S, T, chosen))
+    chosen = _greedy(fit, S, T, k)
     for _ in range(rounds):
         moved = False
         for pos in range(k):

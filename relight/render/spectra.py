@@ -132,7 +132,7 @@ class Colorimetry:
         white = self.xyz(np.ones(3))
         xy = white[:2] / white.sum()
         lab = [colour.XYZ_to_Lab(self.xyz(x) / white_y, xy) for x in (rgb, ref)]
-        return colour.delta_E(lab[0], lab[1], method="CIE 2000")
+        return colour.difference.delta_E_CIE2000(lab[0], lab[1])  # delta_E(method=) without its dispatch
 
 
 @functools.lru_cache(maxsize=4)
