@@ -50,26 +50,33 @@ def progressive(
     """
     if R.ndim == 3 and np.array_equal(R, R * np.eye(R.shape[1])):
         R = np.einsum("pcc->pc", R)
-    B, unshot = E.astype(float).copy(), E.astype(float).copy()
+    unshot = E.astype(float).copy()
+    shot = np.zeros_like(unshot)  # what each patch has shot so far: B = shot + unshot, kept apart (one O(P k)
+    # update a shot fewer than updating B too; the loop's cost for a few coefficients is its numpy calls)
     emitted = (np.abs(E).sum(axis=1) * area).sum()
+    signed = bool((E >= 0).all() and (R >= 0).all() and (F >= 0).all())  # unshot stays >= 0: no abs needed
+    columns = np.ascontiguousarray(F.T)  # F[:, j], read once a shot, as a contiguous row
+    dB = np.empty_like(unshot)
     shots = 0
     while shots < max_shots:
-        power = np.abs(unshot).sum(axis=1) * area
+        power = (unshot.sum(axis=1) if signed else np.abs(unshot).sum(axis=1)) * area
         left = power.sum()
         if left <= threshold * emitted:
             break
         if progress is not None and shots % 16 == 0 and 0 < threshold < 1:
             progress(float(np.log(max(left / emitted, threshold)) / np.log(threshold)))
         j = int(power.argmax())
-        incident = F[:, j, None] * unshot[j]  # (P, k): irradiance each patch receives from j
-        dB = reflect(R, incident)
-        B += dB
+        if R.ndim == 2:  # dB = R (F_j u_j): the irradiance each patch receives from j, reflected
+            np.multiply(np.multiply.outer(columns[j], unshot[j]), R, out=dB)
+        else:
+            dB[:] = reflect(R, columns[j][:, None] * unshot[j])
         unshot += dB
+        shot[j] += unshot[j]  # what j held, its own share of dB included, as B kept it
         unshot[j] = 0.0
         shots += 1
     if progress is not None:
         progress(1.0)
-    return Solution(B, unshot, shots)
+    return Solution(shot + unshot, unshot, shots)
 
 
 @dataclass(frozen=True)
