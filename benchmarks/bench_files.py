@@ -507,6 +507,10 @@ def studies(args, paths: dict, folder: Path, m, clf: Path) -> None:
         half_band_study(paths, folder, m, args.repeats)
     if args.deep:
         deep_study(folder)
+    if args.shot:
+        import bench_shot
+
+        bench_shot.shot_study(paths, folder, clf, args.shot, args.repeats, tiny_frame(folder))
 
 
 def main() -> int:
@@ -518,6 +522,14 @@ def main() -> int:
     ap.add_argument("--deep", action="store_true", help="also time relight apply on a 1920x1080 deep EXR")
     ap.add_argument("--sequence", type=int, metavar="N", help="also time an N-frame shot (one relight process)")
     ap.add_argument("--studies-only", action="store_true", help="skip the one-file rounds: only the studies asked for")
+    ap.add_argument(
+        "--shot",
+        type=int,
+        metavar="N",
+        help="also relight an N-frame shot two at a time against "
+        "xargs -P 2 ocioconvert and cp, --jobs 1 against 2, and one file above the start-up floor",
+    )
+    ap.add_argument("--frames", default=",".join(FRAMES), help="the frames to run, e.g. 'half none,half zip'")
     args = ap.parse_args()
 
     import numpy as np
@@ -529,7 +541,7 @@ def main() -> int:
     CHILD_ENV["PYTHONPYCACHEPREFIX"] = str(folder / "pycache")
     try:
         load_before = os.getloadavg()
-        paths = make_frame(folder)
+        paths = {k: v for k, v in make_frame(folder).items() if k in args.frames.split(",")}
         tiny = tiny_frame(folder)
         m = relight_matrix()
         clf = export_clf(folder)
@@ -558,15 +570,15 @@ def main() -> int:
             studies(args, paths, folder, m, clf)
             return 0
         base_wall, base_rss, _ = run_child([sys.executable, "-c", "import numpy, OpenImageIO, relight.cli"])
-        runs = {f: {t: [] for t in TOOLS} for f in FRAMES}
-        rss = {f: {t: [] for t in TOOLS} for f in FRAMES}
+        runs = {f: {t: [] for t in TOOLS} for f in paths}
+        rss = {f: {t: [] for t in TOOLS} for f in paths}
         floor = "python -c 'import numpy, OpenImageIO' (the start-up floor)"
         wrapped = "ocioconvert through the script on PATH, 16x16 frame"
         script = shutil.which("ocioconvert") or OCIOCONVERT
         fixed = {name: ([], []) for name in ("relight apply, 16x16 frame", "ocioconvert, 16x16 frame", wrapped, floor)}
-        phases = {f: [] for f in FRAMES}
+        phases = {f: [] for f in paths}
         for rep in range(args.repeats):
-            for frame in FRAMES:
+            for frame in paths:
                 src = paths[frame]
                 for tool in TOOLS if rep % 2 == 0 else TOOLS[::-1]:
                     out = folder / "out.exr"  # a new file each time: no tool pays for replacing one
@@ -598,7 +610,7 @@ def main() -> int:
         )
         print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         verdicts = []
-        for frame in FRAMES:
+        for frame in paths:
             r, nf, c, o = (median(runs[frame][t]) for t in TOOLS)
             pr, _, pc, po = (max(rss[frame][t]) for t in TOOLS)
             print(
@@ -636,10 +648,10 @@ def main() -> int:
             print()
             print("Where the time goes on the whole-image path (phase child: a fresh process, medians, s):")
             print()
-            keys = list(phases[FRAMES[0]][0])
+            keys = list(phases[next(iter(paths))][0])
             print("| frame | " + " | ".join(keys) + " | sum |")
             print("|---|" + "---:|" * (len(keys) + 1))
-            for frame in FRAMES:
+            for frame in paths:
                 meds = [median([p[k] for p in phases[frame]]) for k in keys]
                 print(f"| {frame} | " + " | ".join(f"{v:.3f}" for v in meds) + f" | {sum(meds):.3f} |")
     finally:

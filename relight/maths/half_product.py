@@ -71,18 +71,28 @@ def relight_half_channels(r: np.ndarray, g: np.ndarray, b: np.ndarray, m) -> int
 
 def _relight_numpy(flat: list[np.ndarray], m: np.ndarray, diagonal: bool) -> int:
     """The numpy form: float64 products in the kernel's order, numpy's float64-to-half rounding (nearest,
-    ties to even), a band of :data:`BAND` values at a time."""
+    ties to even), a band of :data:`BAND` values at a time. A band with no NaN or Inf (told from the
+    halves' exponent bits) is rounded straight into the channels; only the others apply the rules."""
     over = 0
     with np.errstate(over="ignore", invalid="ignore"):
         for lo in range(0, flat[0].size, BAND):
-            x = [c[lo : lo + BAND].astype(np.float64) for c in flat]
-            finite = [np.isfinite(v) for v in x]
+            band = [c[lo : lo + BAND] for c in flat]
+            special = [(b.view(np.uint16) & 0x7C00) == 0x7C00 for b in band]  # NaN or Inf
+            x = [b.astype(np.float64) for b in band]
             if diagonal:  # each channel alone (0 x Inf in another channel would be NaN)
-                h = [(m[i, i] * x[i]).astype(np.float16) for i in range(3)]
+                y = [m[i, i] * x[i] for i in range(3)]
             else:
-                h = [((m[i, 0] * x[0] + m[i, 1] * x[1]) + m[i, 2] * x[2]).astype(np.float16) for i in range(3)]
+                y = [(m[i, 0] * x[0] + m[i, 1] * x[1]) + m[i, 2] * x[2] for i in range(3)]
+            if not any(s.any() for s in special):
+                if max(max(-float(v.min()), float(v.max())) for v in y) >= 65520.0:  # some pixel overflows
+                    over += int(np.count_nonzero(np.logical_or.reduce([np.abs(v) >= 65520.0 for v in y])))
+                for b, v in zip(band, y, strict=True):
+                    np.copyto(b, v, casting="unsafe")  # rounded to the nearest half, ties to even
+                continue
+            finite = [~s for s in special]
+            h = [v.astype(np.float16) for v in y]
             if diagonal:
-                keep = [~f for f in finite]
+                keep = special
                 lost = np.zeros(x[0].shape, bool)
                 for f, v in zip(finite, h, strict=True):
                     lost |= f & np.isinf(v)
@@ -91,7 +101,7 @@ def _relight_numpy(flat: list[np.ndarray], m: np.ndarray, diagonal: bool) -> int
                 keep = [~whole] * 3
                 lost = whole & (np.isinf(h[0]) | np.isinf(h[1]) | np.isinf(h[2]))
             over += int(np.count_nonzero(lost))
-            for c, v, k in zip(flat, h, keep, strict=True):
-                np.copyto(v, c[lo : lo + BAND], where=k)
-                c[lo : lo + BAND] = v
+            for b, v, k in zip(band, h, keep, strict=True):
+                np.copyto(v, b, where=k)
+                b[:] = v
     return over
