@@ -511,6 +511,10 @@ def studies(args, paths: dict, folder: Path, m, clf: Path) -> None:
         import bench_shot
 
         bench_shot.shot_study(paths, folder, clf, args.shot, args.repeats, tiny_frame(folder))
+    if args.io:
+        import bench_shot
+
+        bench_shot.io_study(paths, folder, m, args.repeats)
 
 
 def main() -> int:
@@ -529,6 +533,8 @@ def main() -> int:
         help="also relight an N-frame shot two at a time against "
         "xargs -P 2 ocioconvert and cp, --jobs 1 against 2, and one file above the start-up floor",
     )
+    ap.add_argument("--io", action="store_true", help="also time OpenImageIO's and the OpenEXR bindings' reads and "
+                    "writes and the products, in one process")
     ap.add_argument("--frames", default=",".join(FRAMES), help="the frames to run, e.g. 'half none,half zip'")
     args = ap.parse_args()
 

@@ -202,3 +202,86 @@ def shot_study(paths: dict, folder: Path, clf: Path, frames: int, repeats: int, 
     print(f"{'PASS' if worst[5] <= bf.MEMORY_TARGET else 'FAIL'}: peak RSS per process <= {bf.MEMORY_TARGET}x the "
           f"decoded frame (worst {worst[5]:.2f}x, {worst[0]})")  # fmt: skip
     one_file(paths, folder, clf, tiny, repeats)
+
+
+def _io_row(src: Path, folder: Path, m, timed) -> dict:
+    """One frame's row of :func:`io_study`."""
+    import numpy as np
+    import OpenEXR
+    import OpenImageIO as oiio
+
+    from relight.maths import half_product
+    from relight.pipeline import apply_to_channels
+
+    def read(ptype):
+        inp = oiio.ImageInput.open(str(src))
+        spec = inp.spec()
+        bands = [
+            inp.read_scanlines(0, 0, y, min(y + 64, spec.height), 0, 0, 3, ptype) for y in range(0, spec.height, 64)
+        ]
+        inp.close()
+        return spec, bands
+
+    def write(spec, bands, dst=folder / "io.exr"):
+        out = oiio.ImageOutput.create(str(dst))
+        out.open(str(dst), spec)
+        y = 0
+        for band in bands:
+            out.write_scanlines(y, y + band.shape[0], 0, band)
+            y += band.shape[0]
+        out.close()
+
+    def product(bands):
+        for b in bands:
+            apply_to_channels(b.reshape(b.shape[0], -1, 3), [0, 1, 2], m)
+
+    spec, floats = read("float")
+    _, halves = read("half")
+    exr = OpenEXR.File(str(src), separate_channels=True)
+    planes = [exr.parts[0].channels[c].pixels for c in "RGB"]
+    row = {
+        "OIIO read, float bands": timed(lambda: read("float")),
+        "OIIO read, half bands": timed(lambda: read("half")),
+        "OpenEXR read": timed(lambda: OpenEXR.File(str(src), separate_channels=True)),
+        "OIIO write, float bands": timed(lambda: write(spec, floats)),
+        "OIIO write, half bands": timed(lambda: write(spec, halves)),
+        "OpenEXR write": timed(lambda: exr.write(str(folder / "io_bindings.exr"))),
+        "float32 numpy product": timed(lambda: product(floats)),
+    }
+    if planes[0].dtype == np.float16:
+        for on, name in ((False, "half product, numpy"), (True, "half product, numba (1 thread)")):
+            half_product.use_compiled(on)
+            if on:
+                import numba
+
+                numba.set_num_threads(1)
+            row[name] = timed(lambda: half_product.relight_half_channels(*(p.copy() for p in planes), m))
+        half_product.use_compiled(False)
+    return row
+
+
+def io_study(paths: dict, folder: Path, m, repeats: int) -> None:
+    """In one process: where a 4K frame's time goes. OpenImageIO's reads (bands of 64 rows as float and as
+    half) and writes against the OpenEXR bindings' (the whole part), and the product: relight's float32
+    numpy bands, and the half product's two forms (numpy, and the numba kernel on one thread). Best of
+    ``repeats``: wall / CPU ms (CPU above wall: OpenImageIO's codec threads)."""
+
+    def timed(fn):
+        best = None
+        for _ in range(repeats):
+            w, c = time.perf_counter(), time.process_time()
+            fn()
+            w, c = time.perf_counter() - w, time.process_time() - c
+            best = (w, c) if best is None or w < best[0] else best
+        return f"{1000 * best[0]:.0f} / {1000 * best[1]:.0f}"
+
+    rows = {frame: _io_row(src, folder, m, timed) for frame, src in paths.items()}
+    names = list(dict.fromkeys(k for r in rows.values() for k in r))
+    print()
+    print(f"Where a frame's time goes, in one process (best of {repeats}: wall ms / CPU ms; the half product "
+          "includes copying the three planes):")  # fmt: skip
+    print()
+    print("| step | " + " | ".join(rows) + " |")
+    print("|---|" + "---:|" * len(rows))
+    for name in names:
+        print(f"| {name} | " + " | ".join(r.get(name, "") for r in rows.values()) + " |")

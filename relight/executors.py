@@ -140,13 +140,15 @@ def compile_kernels() -> bool:
     return True
 
 
-def prepare_worker() -> None:
-    """A pool worker's start, before its first frame: what every frame imports, and the compiled kernel."""
+def prepare_worker(compiled: bool = False) -> None:
+    """A pool worker's start, before its first frame: what every frame imports, and (``compiled``) the
+    compiled kernel."""
     import OpenEXR  # noqa: F401  (imported once, here, rather than in the first frame)
 
     from . import exr, io, stream  # noqa: F401
 
-    compile_kernels()
+    if compiled:
+        compile_kernels()
 
 
 def process_frame(job: Job, planner: Planner | None = None) -> Result:
@@ -240,8 +242,9 @@ class LocalPool:
     in_process = False
     job_threads = None  # the pool sets its workers' threads
 
-    def __init__(self, jobs: int, threads: int):
-        self.pool = WorkerPool(jobs, threads=threads, initializer=prepare_worker)  # imports once, then frames
+    def __init__(self, jobs: int, threads: int, compiled: bool = False):
+        # each worker imports once, then takes frame after frame
+        self.pool = WorkerPool(jobs, threads=threads, initializer=prepare_worker, initargs=(compiled,))
         self.window = 2 * jobs
 
     def submit(self, job: Job) -> Future:
@@ -317,9 +320,10 @@ class DaskCluster:
             pass
 
 
-#: Frames from which a batch run in process loads the compiled kernel: numba's start (0.2 s with its cache)
-#: against the numpy form's extra 0.1 s of CPU per 4K half frame (docs/benchmarks.md).
-COMPILE_FROM_FRAMES = 4
+#: Frames per process from which a batch loads the compiled half kernel: numba's start (about 1 s of CPU and
+#: 170 MiB resident here, even from its cache) against the numpy form's extra 0.1 s of CPU per 4K half frame
+#: (docs/benchmarks.md, "Shot throughput").
+COMPILE_FROM_FRAMES = 16
 
 
 def open_executor(jobs: int, scheduler: str | None, threads: int, planner: Planner, frames: int = 1):
@@ -331,4 +335,4 @@ def open_executor(jobs: int, scheduler: str | None, threads: int, planner: Plann
         if frames >= COMPILE_FROM_FRAMES:
             compile_kernels()  # numba's start is paid once for the batch's frames
         return InProcess(planner)
-    return LocalPool(jobs, threads)
+    return LocalPool(jobs, threads, compiled=frames >= COMPILE_FROM_FRAMES * jobs)

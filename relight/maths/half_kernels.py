@@ -146,9 +146,6 @@ def relight_half(r: np.ndarray, g: np.ndarray, b: np.ndarray, m: np.ndarray, dia
 
 
 def warm_up() -> None:
-    """Load (or compile, once per cache) the kernels for planar and interleaved channels."""
-    planar = [np.ones(4, np.uint16) for _ in range(3)]
-    interleaved = np.ones((4, 4), np.uint16)
-    for m, diagonal in ((np.eye(3), True), (np.ones((3, 3)), False)):
-        relight_half(*planar, m, diagonal)
-        relight_half(*(interleaved[:, k] for k in range(3)), m, diagonal)
+    """Load (or compile, once per cache) the kernel for planar channels, the OpenEXR bindings' (interleaved
+    ones, a streamed band's, load on first use: each form costs its own load)."""
+    relight_half(*(np.ones(4, np.uint16) for _ in range(3)), np.eye(3), True)
