@@ -308,7 +308,7 @@ def study_cases() -> list[tuple[str, str, str, str]]:
         for light in lights.values()
         if isinstance(light, (str, tuple))
     ]
-    methods = [m.name for m in relight.methods() if m.name not in hard_lights.SLOW]
+    methods = [m.name for m in relight.list_methods() if m.name not in hard_lights.SLOW]
     return [(text, "D65", "lin_rec709", m) for text in texts for m in methods]
 
 

@@ -79,7 +79,7 @@ def test_every_text_case_of_the_study_has_the_apis_outcome_on_the_service(server
         for light in lights.values()
         if isinstance(light, (str, tuple))
     ]
-    methods = [m.name for m in relight.methods() if m.name not in hard_lights.SLOW]
+    methods = [m.name for m in relight.list_methods() if m.name not in hard_lights.SLOW]
     for text in texts:
         for method in methods:
             case = (text, "D65", "lin_rec709", method)
