@@ -93,7 +93,7 @@ def _read_bindings(src: Path):
     try:
         return OpenEXR.File(str(src), separate_channels=True, num_threads=threads)
     except (RuntimeError, ValueError, OSError) as exc:  # the bindings' errors for a damaged file
-        raise InputError(f"{src}: cannot read pixels: {safe_text(exc, limit=300)}") from None
+        raise InputError(f"{src}: damaged or truncated EXR: cannot read pixels: {safe_text(exc, limit=300)}") from None
 
 
 def _values_differ(a, b) -> bool:
@@ -219,7 +219,8 @@ def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite,
         for k, job in enumerate(work):
             deep = inp.read_native_deep_image(k, 0)
             if deep is None:
-                raise InputError(f"{src}: cannot read the deep samples of part {k}: {_oiio_error(inp)}")
+                raise InputError(f"{src}: damaged or truncated EXR: cannot read the deep samples of part {k}: "
+                                 f"{_oiio_error(inp)}")
             if job is not None:
                 recipe, groups = job
                 for idx in groups:

@@ -176,7 +176,8 @@ def _read_part(inp: oiio.ImageInput, path: Path, subimage: int, miplevel: int) -
         read_as = "double" if "double" in formats else "float"
     pixels = inp.read_image(subimage, miplevel, 0, n, read_as)
     if pixels is None:
-        raise ImageError(f"{path}: cannot read pixels of subimage {subimage}: {_oiio_error(inp)}")
+        damaged = "damaged or truncated EXR: " if inp.format_name() == "openexr" else ""
+        raise ImageError(f"{path}: {damaged}cannot read pixels of subimage {subimage}: {_oiio_error(inp)}")
     if len(ints) != n:
         for i in ints:  # see the module docstring: exact only up to 2**24 beside float channels
             native = inp.read_image(subimage, miplevel, i, i + 1, formats[i])
@@ -200,8 +201,39 @@ def _open(path: Path) -> oiio.ImageInput:
     with _decoding(path):
         inp = oiio.ImageInput.open(str(path), config)
     if inp is None:
-        raise ImageError(f"{path}: not an image OpenImageIO can read ({_oiio_error()})")
+        message = _oiio_error()
+        if _is_exr(path):  # OpenImageIO tried every reader: say what the file is and what is wrong with it
+            raise ImageError(f"{path}: damaged or truncated EXR: {_exr_header_error(path)}")
+        raise ImageError(f"{path}: not an image OpenImageIO can read ({message})")
     return inp
+
+
+EXR_MAGIC = b"\x76\x2f\x31\x01"  # the first four bytes of every OpenEXR file
+
+
+def _is_exr(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(4) == EXR_MAGIC
+    except OSError:
+        return False
+
+
+def _exr_header_error(path: Path) -> str:
+    """Why the OpenEXR library cannot read an EXR's header, without the path it repeats."""
+    import re
+
+    import OpenEXR
+
+    try:
+        OpenEXR.File(str(path), header_only=True)
+    except UnicodeDecodeError:
+        return "the OpenEXR library cannot read its header (text in it that is not UTF-8)"
+    except Exception as exc:  # the bindings' RuntimeError: "Unable to open 'PATH' for read", ...
+        quoted_path = r"\s*(when attempting to open|Unable to open)\s*'[^']*'( for read)?"
+        reason = re.sub(quoted_path, "", safe_text(exc, limit=300))
+        return "the OpenEXR library cannot read its header" + (f" ({reason.strip()})" if reason.strip() else "")
+    return "its header reads, but OpenImageIO cannot open the file"
 
 
 def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> Image:
@@ -241,8 +273,14 @@ def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> Image
     if not image.parts:
         raise ImageError(f"{path}: no image in the file ({_oiio_error(inp)})")
     if require_colour and not any(colour_channel_groups(p.spec) for p in image.parts):
+        from .metadata import integer_colour_channels
+
         names = ", ".join(safe_text(n) for n in image.parts[0].channel_names)
-        raise UnsupportedInput(f"{path}: no colour channels (R, G, B or layer.R/G/B) to work on; channels: {names}")
+        ints = [n for p in image.parts for n in integer_colour_channels(p.spec)]
+        why = f" ({', '.join(map(safe_text, ints))}: 32-bit integers, IDs rather than colour)" if ints else ""
+        raise UnsupportedInput(
+            f"{path}: no colour channels (R, G, B or layer.R/G/B) to work on{why}; channels: {names}"
+        )
     return image
 
 

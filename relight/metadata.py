@@ -22,6 +22,7 @@ __all__ = [
     "declares_by_name",
     "detected_space",
     "file_space",
+    "integer_colour_channels",
 ]
 
 INT32_TYPES = ("uint", "int")  # OIIO's names for UINT32 and INT32
@@ -87,6 +88,17 @@ def colour_channel_groups(spec: oiio.ImageSpec) -> list[tuple[str, list[int]]]:
                     seen.add((prefix, rgb))
                     groups.append((prefix, [index[n] for n in names]))
     return groups
+
+
+def integer_colour_channels(spec: oiio.ImageSpec) -> list[str]:
+    """The channels named as colour (R, G, B, layer.R, ...) that are 32-bit integers, e.g. ``["B (uint)"]``:
+    :func:`colour_channel_groups` leaves their triple out, and an error should say why."""
+    formats = channel_formats(spec)
+    return [
+        f"{name} ({formats[i]})"
+        for i, name in enumerate(spec.channelnames)
+        if formats[i] in INT32_TYPES and name.rpartition(".")[2] in ("R", "G", "B", "r", "g", "b")
+    ]
 
 
 def detected_space(spec: oiio.ImageSpec, file_format: str | None = None) -> tuple[str | None, str]:

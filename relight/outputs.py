@@ -254,7 +254,8 @@ def _to_encoded(image, fmt: str, spaces, path, config, losses: list) -> Conversi
     keep_alpha = alpha is not None and max_channels >= 4
     if alpha is not None and not keep_alpha:
         opaque = pixels[..., alpha] == 1.0
-        losses.append(("alpha", f"alpha dropped ({_share(~opaque)} of pixels not opaque)"))
+        if not opaque.all():  # an alpha of 1 everywhere says nothing the output loses
+            losses.append(("alpha", f"alpha dropped ({_share(~opaque)} of pixels not opaque)"))
     dropped = [n for i, n in enumerate(spec.channelnames) if i not in rgb and i != alpha]
     if dropped:
         losses.append(("channels", f"channels {', '.join(dropped)} dropped"))

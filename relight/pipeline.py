@@ -316,9 +316,13 @@ def _relit_layers(specs, settings, path) -> list[list]:
     if found:
         why = "; ".join(f"{name}: {reason.removeprefix('data: ')}" for name, reason in found.items())
         raise UnsupportedInput(f"{path}: nothing to relight, every R, G, B layer is data ({why}); --layers overrides")
+    from .metadata import integer_colour_channels
+
     names = ", ".join(safe_text(n) for n in specs[0].channelnames)
+    ints = [n for spec in specs for n in integer_colour_channels(spec)]
+    why = f" ({', '.join(map(safe_text, ints))}: 32-bit integers, IDs rather than colour)" if ints else ""
     raise UnsupportedInput(
-        f"{path}: no colour channels ({BASE_LAYER}: R, G, B, or layer.R/G/B) to work on; channels: {names}"
+        f"{path}: no colour channels ({BASE_LAYER}: R, G, B, or layer.R/G/B) to work on{why}; channels: {names}"
     )
 
 

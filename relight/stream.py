@@ -116,7 +116,8 @@ def _stream_bands(inp, out, spec, rows: int, band_fn, src: Path, path: Path) -> 
             end = min(y + rows, spec.y + spec.height)
             band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, "float")
             if band is None:
-                raise ImageError(f"{src}: cannot read scanlines {y}-{end}: {_oiio_error(inp)}")
+                why = _oiio_error(inp)
+                raise ImageError(f"{src}: damaged or truncated EXR: cannot read scanlines {y}-{end}: {why}")
             band = band.reshape(end - y, spec.width, spec.nchannels)
             band_fn(band)
             if pending is not None:
