@@ -146,7 +146,7 @@ def is_scene_linear(cs, config=None) -> bool:
         return True
     try:
         return bool(config.isColorSpaceLinear(cs.getName(), ocio.REFERENCE_SPACE_SCENE))
-    except ocio.Exception:  # a transform OCIO cannot build (a missing LUT): not usable as a working space
+    except (ocio.Exception, ocio.ExceptionMissingFile):  # a transform OCIO cannot build (a missing LUT): not usable
         return False
 
 
@@ -314,7 +314,7 @@ def route_for(config, name: str) -> tuple[Route, np.ndarray]:
     for route in routes:
         try:
             return route, route.post @ conversion_matrix(cfg, name, route.space)
-        except (ValueError, ocio.Exception) as exc:  # a tone-mapping view transform, a missing LUT
+        except (ValueError, ocio.Exception, ocio.ExceptionMissingFile) as exc:  # a tone-mapping view, a missing LUT
             why.append(f"{route.how}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
     reason = "; ".join(why) if why else f"neither an {ACES_ROLE} nor a {XYZ_ROLE} role"
     raise UsageError(
@@ -368,7 +368,7 @@ def _curves_then_matrices(cfg, name: str, route: Route):
 
     try:
         ops = list(cfg.getProcessor(name, route.space).createGroupTransform())
-    except ocio.Exception:
+    except (ocio.Exception, ocio.ExceptionMissingFile):
         return None
     split = next((i for i, t in enumerate(ops) if isinstance(t, ocio.MatrixTransform)), len(ops))
     curves, matrices = ops[:split], ops[split:]

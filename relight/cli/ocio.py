@@ -116,6 +116,8 @@ def _print_spaces(report: dict, as_json: bool) -> None:
         print(f"role {role}: {cs}")
     for how in report["xyz_routes"] or ["(none: no aces_interchange or cie_xyz_d65_interchange role)"]:
         print(f"route to CIE XYZ: {how}")
+    for line in report.get("missing_files", ()):
+        print(line)
     if not report["spaces"]:
         print("no working space (scene-linear colour space)")
     for s in report["spaces"]:

@@ -184,24 +184,28 @@ def archive_config_file(folder) -> Path:
     return configs[0]
 
 
-def check_processors(cfg, *, skip_views: bool = False) -> None:
+def check_processors(cfg, *, skip_views: bool = False, skip=frozenset()) -> None:
     """Build the processor of every colour space, view transform, named transform, look and display
-    view (this loads every file): a :class:`UsageError` naming the first that fails."""
+    view (this loads every file): a :class:`UsageError` naming the first that fails. ``skip``: what a
+    missing file breaks (:func:`relight.ocio.missing.broken_by_missing`), said by the caller instead."""
     import PyOpenColorIO as ocio
 
     for where, t in transforms_of(cfg):
-        _build(cfg, where, lambda t=t: cfg.getProcessor(t))
+        if where not in skip:
+            _build(cfg, where, lambda t=t: cfg.getProcessor(t))
     for look in cfg.getLooks():
         space = look.getProcessSpace()
         lt = ocio.LookTransform(src=space, dst=space, looks=look.getName())
-        _build(cfg, f"look {look.getName()!r}", lambda lt=lt: cfg.getProcessor(lt))
+        if f"look {look.getName()!r}" not in skip and f"colour space {space!r}" not in skip:
+            _build(cfg, f"look {look.getName()!r}", lambda lt=lt: cfg.getProcessor(lt))
     scene = cfg.getRoleColorSpace("scene_linear") or cfg.getRoleColorSpace("default")
     if skip_views or not scene or cfg.getColorSpace(scene) is None:
         return
     for display in cfg.getDisplays():
         for view in cfg.getViews(display):
             dv = ocio.DisplayViewTransform(src=scene, display=display, view=view)
-            _build(cfg, f"display {display!r} view {view!r}", lambda dv=dv: cfg.getProcessor(dv))
+            if f"display {display!r} view {view!r}" not in skip:
+                _build(cfg, f"display {display!r} view {view!r}", lambda dv=dv: cfg.getProcessor(dv))
 
 
 def _build(cfg, where: str, make) -> None:
@@ -209,12 +213,12 @@ def _build(cfg, where: str, make) -> None:
 
     try:
         make().getDefaultCPUProcessor()
-    except ocio.Exception as exc:
+    except (ocio.Exception, ocio.ExceptionMissingFile) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise UsageError(f"{where} does not build: {first}") from None
 
 
-def verify(cfg, looks, *, skip_views: bool = False) -> None:
+def verify(cfg, looks, *, skip_views: bool = False, skip=frozenset()) -> None:
     """Every processor of ``cfg`` builds, and each exported look does what its plan does (to 1e-5 of
     each colour's largest channel): a file of the same name earlier on the search path would not."""
     import copy
@@ -224,7 +228,7 @@ def verify(cfg, looks, *, skip_views: bool = False) -> None:
 
     from .bake import apply_cpu
 
-    check_processors(cfg, skip_views=skip_views)
+    check_processors(cfg, skip_views=skip_views, skip=skip)
     probe = np.array([[0.18, 0.18, 0.18], [1.0, 0.2, 0.05], [0.02, 0.6, 3.0], [40.0, 9.0, 0.5]], np.float32)
     for look in looks:
         transform = ocio.LookTransform(src=look.space, dst=look.space, looks=look.look or look.name)

@@ -47,6 +47,7 @@ from .config_files import (
 )
 from .fragment import write_fragment
 from .looks import as_look, check_name, default_name, describe, plan_look
+from .missing import broken_by_missing, missing_files
 
 #: The oldest built-in studio config with the aliases relight uses (profile 2.1): OCIO >= 2.1 reads the output.
 BASE_CONFIG = "studio-config-v1.0.0_aces-v1.3_ocio-v2.1"
@@ -339,8 +340,15 @@ def _write_config(export: Export, out_dir: Path, archive: bool) -> list[Path]:
     path = write_text(out_dir / CONFIG_FILE, export.base.comments + cfg.serialize())
     written.append(path)
     reloaded = ocio.Config.CreateFromFile(str(path))
-    verify(reloaded, export.looks)
-    if archive:
+    missing = missing_files(export.base.config)  # named in the source config's folders, not this staging one
+    skip = broken_by_missing(reloaded) if missing else frozenset()
+    _refuse_looks_needing(export, skip, missing)
+    verify(reloaded, export.looks, skip=skip)
+    for m in missing:
+        export.warnings.append(f"{m.line()}; the exported config names it as the source does (mount or copy it)")
+    if archive and missing:
+        export.warnings.append(f"no {ARCHIVE_FILE}: it would lack {', '.join(repr(m.src) for m in missing)}")
+    elif archive:
         reasons = portability(reloaded)
         if reasons or not reloaded.isArchivable():
             why = "; ".join(reasons) or "OCIO says it cannot be archived"
@@ -353,6 +361,17 @@ def _write_config(export: Export, out_dir: Path, archive: bool) -> list[Path]:
             written.append(out_dir / ARCHIVE_FILE)
     export.warnings.extend(version_warnings(reloaded))
     return written
+
+
+def _refuse_looks_needing(export: Export, broken, missing) -> None:
+    """A relight whose working space needs a missing file cannot be exported: refused, naming the file."""
+    for look in export.looks:
+        if f"colour space {look.space!r}" in broken:
+            files = ", ".join(repr(m.src) for m in missing if f"colour space {look.space!r}" in m.users)
+            raise UsageError(
+                f"look {look.name!r}: its working space {look.space!r} needs {files}, which is missing; nothing "
+                "exported (mount the LUT share, or export in a space that does not need it)"
+            )
 
 
 def version_warnings(cfg) -> list[str]:

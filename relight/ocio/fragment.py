@@ -24,6 +24,7 @@ from pathlib import Path
 from ..errors import UsageError
 from .clf import write_text
 from .config_files import needs_newer_ocio, verify
+from .missing import broken_by_missing, missing_files
 
 FRAGMENT_CONFIG, LOOKS_SNIPPET, MERGE_FILE = "relight_looks.ocio", "looks.yaml", "merge.ociom"
 
@@ -62,7 +63,17 @@ def write_fragment(export, out_dir: Path, final_dir: Path) -> list[Path]:
         merged.addSearchPath(
             entry if os.path.isabs(entry) or "$" in entry else os.path.join(merged.getWorkingDir(), entry)
         )
-    verify(merged, export.looks, skip_views=True)
+    # the merged config is checked as a whole exported one is (ociocheck's validate, every processor and
+    # display view): a base the whole-config export refuses is refused here too, with the same reason
+    try:
+        merged.validate()
+    except (ocio.Exception, ocio.ExceptionMissingFile) as exc:
+        raise UsageError(f"the merged config is not valid: {str(exc).splitlines()[0]}") from None
+    missing = missing_files(base)
+    skip = broken_by_missing(merged) if missing else frozenset()
+    verify(merged, export.looks, skip=skip)
+    for m in missing:
+        export.warnings.append(f"{m.line()}; the merged config names it as the base does (mount or copy it)")
     older = "ocio://studio-config-v1.0.0_aces-v1.3_ocio-v2.1"
     export.warnings.extend(needs_newer_ocio(merged, "the merged config", (2, 2), older))
     return written

@@ -51,11 +51,14 @@ def spaces_report(config=None, *, primaries=None) -> dict:
             route, m = route_for(cfg, name)
         except RelightError as exc:
             entry["error"] = str(exc)
-        except (ValueError, ocio.Exception) as exc:
+        except (ValueError, ocio.Exception, ocio.ExceptionMissingFile) as exc:
             entry["error"] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         else:
             entry.update(rgb_to_xyz_d65=m.tolist(), route=route.how)
         result["spaces"].append(entry)
+    from .missing import missing_lines
+
+    result["missing_files"] = missing_lines(cfg)  # each missing LUT and what it breaks; the rest is listed
     display = [cs.getName() for cs in cfg.getColorSpaces(ocio.SEARCH_REFERENCE_SPACE_DISPLAY, ocio.COLORSPACE_ALL)]
     if not result["spaces"]:
         what = f"only display-referred colour spaces ({len(display)})" if display else "no scene-linear colour space"
