@@ -33,6 +33,10 @@ def write_fragment(export, out_dir: Path, final_dir: Path) -> list[Path]:
     import PyOpenColorIO as ocio
 
     base = export.base.config
+    try:  # as the whole-config export refuses it (export._write_config), with the same words
+        base.validate()
+    except (ocio.Exception, ocio.ExceptionMissingFile) as exc:
+        raise UsageError(f"the OCIO config to extend is not valid: {str(exc).splitlines()[0]}") from None
     search = export.clf_search_path or str(final_dir)
     frag = fragment_config(export, search)
     frag_text = frag.serialize()
