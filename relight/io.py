@@ -203,7 +203,11 @@ def _open(path: Path) -> oiio.ImageInput:
     if inp is None:
         message = _oiio_error()
         if _is_exr(path):  # OpenImageIO tried every reader: say what the file is and what is wrong with it
-            raise ImageError(f"{path}: damaged or truncated EXR: {_exr_header_error(path)}")
+            why = _exr_header_error(path)
+            if why is None:  # a valid header OpenImageIO does not take (sub-sampled channels, ...)
+                reason = message.split(". Is it a file format")[0].replace("OpenImageIO could not find", "no")
+                raise ImageError(f"{path}: an EXR OpenImageIO cannot read ({reason})")
+            raise ImageError(f"{path}: damaged or truncated EXR: {why}")
         raise ImageError(f"{path}: not an image OpenImageIO can read ({message})")
     return inp
 
@@ -219,8 +223,8 @@ def _is_exr(path: Path) -> bool:
         return False
 
 
-def _exr_header_error(path: Path) -> str:
-    """Why the OpenEXR library cannot read an EXR's header, without the path it repeats."""
+def _exr_header_error(path: Path) -> str | None:
+    """Why the OpenEXR library cannot read an EXR's header, without the path it repeats; None when it can."""
     import re
 
     import OpenEXR
@@ -233,7 +237,7 @@ def _exr_header_error(path: Path) -> str:
         quoted_path = r"\s*(when attempting to open|Unable to open)\s*'[^']*'( for read)?"
         reason = re.sub(quoted_path, "", safe_text(exc, limit=300))
         return "the OpenEXR library cannot read its header" + (f" ({reason.strip()})" if reason.strip() else "")
-    return "its header reads, but OpenImageIO cannot open the file"
+    return None
 
 
 def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> Image:

@@ -365,10 +365,23 @@ def relight_file(
     input's, a lossy input compression replaced by a lossless one (said in the recipe's notes), a lossy
     ``--compression`` counted as a ``compression`` loss."""
     from relight.files.headers import check_compression, compression_choice, compression_losses
+    from relight.files.luminance_chroma import is_luminance_chroma
 
+    from .errors import InputError
     from .io import output_format, read_header
     from .outputs import verdict
 
+    try:
+        fmt, first_specs = read_header(task.source)
+        channels = set(first_specs[0].channelnames)
+        yc = fmt == "openexr" and "Y" in channels and not channels & set("RGB") and is_luminance_chroma(task.source)
+    except InputError:  # OpenImageIO refuses sub-sampled channels (RY, BY)
+        if not is_luminance_chroma(task.source):
+            raise
+        yc = True
+    if yc:
+        return _relight_luminance_chroma(task, planner, overwrite=overwrite, make_folders=make_folders,
+                                         on_written=on_written)  # fmt: skip
     requested = check_compression(getattr(planner.settings, "compression", None))
     out_format = output_format(task.output)
     if requested and out_format != "openexr":
@@ -386,6 +399,28 @@ def relight_file(
     if notes:
         recipe = dataclasses.replace(recipe, notes=(*recipe.notes, *notes))
     return recipe
+
+
+def _relight_luminance_chroma(task: Task, planner: Planner, **options) -> Recipe:
+    """A luminance/chroma EXR, decoded to RGB (:mod:`relight.files.luminance_chroma`), relit and written as RGB."""
+    import shutil
+    import tempfile
+
+    from relight.files.luminance_chroma import rgb_copy
+
+    from .errors import RelightError
+
+    folder = tempfile.mkdtemp(prefix="relight-yc-")
+    try:
+        rgb = rgb_copy(task.source, folder)
+        try:
+            recipe = relight_file(dataclasses.replace(task, source=str(rgb)), planner, **options)
+        except RelightError as exc:  # name the user's file, not the decoded copy
+            raise type(exc)(str(exc).replace(str(rgb), str(task.source))) from None
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    note = f"{task.output}: {task.source} is luminance/chroma (Y, RY, BY): decoded to RGB, written as RGB"
+    return dataclasses.replace(recipe, notes=(*recipe.notes, note))
 
 
 def _relight_file(

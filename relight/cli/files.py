@@ -160,7 +160,14 @@ def cmd_info(args) -> int:
         layers=parse_patterns(args.layers) if args.layers is not None else None,
         skip_layers=parse_patterns(args.skip_layers),
     )
-    fmt, subimages = read_layout(args.input)  # an InputError names the file
+    from ..errors import InputError
+
+    try:
+        fmt, subimages = read_layout(args.input)  # an InputError names the file
+    except InputError as exc:  # a valid EXR header OpenImageIO does not take (luminance/chroma, ...)
+        if not _info_from_bindings(args.input, exc):
+            raise
+        return 0
     mipmapped = sum(len(sub.levels) > 1 for sub in subimages)
     levels = f", {mipmapped} with MIP levels" if mipmapped else ""
     print(f"{safe_text(args.input)}: {fmt}, {len(subimages)} part(s){levels}")
@@ -177,6 +184,42 @@ def cmd_info(args) -> int:
         for line in lines:
             print(f"  {safe_text(line)}")
     return 0
+
+
+def _info_from_bindings(path, why) -> bool:
+    """``relight info`` from the OpenEXR bindings' reading of the headers (no pixel decoded), for an EXR
+    OpenImageIO refuses; False when the bindings cannot read its header either."""
+    import OpenEXR
+
+    from ..files.luminance_chroma import is_luminance_chroma
+
+    try:
+        parts = OpenEXR.File(str(path), separate_channels=True, header_only=True).parts
+    except Exception:  # the bindings' errors: a damaged header; the caller's error says so
+        return False
+    yc = is_luminance_chroma(path)
+    print(f"{safe_text(path)}: openexr (read by the OpenEXR bindings), {len(parts)} part(s)")
+    for k, part in enumerate(parts):
+        h = part.header
+        (x0, y0), (x1, y1) = h["dataWindow"]
+        name = f" {safe_text(h['name'])!r}" if "name" in h else ""
+        kind = str(h.get("type", "")).rpartition(".")[2] or "scanlineimage"
+        compression = str(h.get("compression", "")).rpartition(".")[2].removesuffix("_COMPRESSION").lower()
+        compression = "none" if compression == "no" else compression
+        print(f"part {k}{name}: {x1 - x0 + 1}x{y1 - y0 + 1}, {kind}, {compression}")
+        channels = [
+            f"{safe_text(c.name)}" + (f" (sampled {c.xSampling}x{c.ySampling})" if c.xSampling > 1 else "")
+            for c in h["channels"]
+        ]
+        print(f"  channels: {', '.join(channels)}")
+        chroma = h.get("chromaticities")
+        space = ", ".join(f"{v:g}" for v in chroma) if chroma is not None else "none (OpenEXR's default: Rec.709, D65)"
+        print(f"  chromaticities: {space}")
+        if yc:
+            print("  luminance/chroma: decoded to RGB with these chromaticities, relit, written as RGB")
+        else:
+            print(f"  not relit: {safe_text(str(why).partition(': ')[2])}")
+    return True
 
 
 def _space_line(spec, fmt, args) -> str:

@@ -1,0 +1,95 @@
+"""Luminance/chroma EXRs (``Y``, ``RY``, ``BY``; OpenEXR's ``RgbaYca``): read with the OpenEXR bindings and
+made RGB, as OpenEXR's ``RgbaInputFile`` makes them, before the relight.
+
+OpenImageIO refuses such files (its EXR reader has no sub-sampled channels), and the OpenEXR bindings
+read the planes as they are stored (RY and BY at half resolution) without decoding them. This module
+decodes them as ``ImfRgbaYca.cpp`` does: the chroma planes interpolated to full size (linearly between
+the samples at even pixels, where OpenEXR's 27-tap filter is smoother), then ``R = (RY + 1) Y``,
+``B = (BY + 1) Y``, ``G = (Y - R yw.r - B yw.b) / yw.g`` with ``yw`` the luminance row of the file's
+chromaticities (Rec.709 when it has none); a file of ``Y`` alone is grey (R = G = B = Y). The result is an
+RGB(A) half EXR with the file's header, which relight relights and writes as RGB: neither OpenImageIO nor
+the OpenEXR bindings write sub-sampled channels, so a relit file cannot be written back as YC.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["decode", "is_luminance_chroma", "rgb_copy"]
+
+_REC709 = (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)
+
+
+def _parts(path):
+    import OpenEXR
+
+    try:
+        return OpenEXR.File(str(path), separate_channels=True, header_only=True).parts
+    except Exception:  # the bindings' errors: not an EXR they read
+        return None
+
+
+def is_luminance_chroma(path) -> bool:
+    """Whether ``path`` is a one-part luminance/chroma EXR: ``Y`` (with or without ``RY``, ``BY``) and no R, G, B."""
+    parts = _parts(path)
+    if not parts or len(parts) != 1:
+        return False
+    names = {c.name for c in parts[0].header["channels"]}
+    return "Y" in names and not names & {"R", "G", "B"} and ({"RY", "BY"} <= names or not names & {"RY", "BY"})
+
+
+def luminance_weights(chromaticities) -> np.ndarray:
+    """``yw``: the Y row of the chromaticities' RGB -> XYZ matrix (OpenEXR's ``computeYw``, no adaptation)."""
+    c = np.asarray(chromaticities, dtype=np.float64).reshape(4, 2)
+    xyz = np.stack([c[:, 0] / c[:, 1], np.ones(4), (1 - c[:, 0] - c[:, 1]) / c[:, 1]], axis=1)
+    primaries, white = xyz[:3].T, xyz[3]
+    npm = primaries * np.linalg.solve(primaries, white)
+    return npm[1]
+
+
+def _upsample(plane: np.ndarray, h: int, w: int, xs: int, ys: int) -> np.ndarray:
+    """A sub-sampled plane at full size: each sample at pixel (ys k, xs j), linear in between, edges held."""
+    plane = np.asarray(plane, dtype=np.float64)
+    x = np.arange(w) / xs
+    y = np.arange(h) / ys
+    cols = np.stack([np.interp(x, np.arange(plane.shape[1]), row) for row in plane])
+    return np.stack([np.interp(y, np.arange(plane.shape[0]), cols[:, i]) for i in range(w)], axis=1)
+
+
+def decode(channels: dict, chromaticities=None) -> dict:
+    """{"R", "G", "B"} float32 planes from the bindings' ``Y``, ``RY``, ``BY`` channels (module docstring)."""
+    y = np.asarray(channels["Y"].pixels, dtype=np.float64)
+    h, w = y.shape
+    if "RY" not in channels:
+        return {c: y.astype(np.float32) for c in "RGB"}
+    ry, by = (
+        _upsample(channels[n].pixels, h, w, channels[n].xSampling, channels[n].ySampling) for n in ("RY", "BY")
+    )
+    yw = luminance_weights(chromaticities if chromaticities is not None else _REC709)
+    with np.errstate(all="ignore"):
+        r = (ry + 1.0) * y
+        b = (by + 1.0) * y
+        g = (y - r * yw[0] - b * yw[2]) / yw[1]
+    grey = (ry == 0) & (by == 0)
+    r, g, b = (np.where(grey, y, v) for v in (r, g, b))
+    return {"R": r.astype(np.float32), "G": g.astype(np.float32), "B": b.astype(np.float32)}
+
+
+def rgb_copy(path, folder) -> Path:
+    """The luminance/chroma EXR ``path`` decoded to RGB(A) half, header kept, written into ``folder``."""
+    import OpenEXR
+
+    f = OpenEXR.File(str(path), separate_channels=True)
+    part = f.parts[0]
+    header = dict(part.header)
+    rgb = decode(part.channels, header.get("chromaticities"))
+    channels = {c: OpenEXR.Channel(v.astype(np.float16)) for c, v in rgb.items()}
+    for name, channel in part.channels.items():  # A and any other full-size channel, as they are
+        if name not in ("Y", "RY", "BY") and channel.xSampling == channel.ySampling == 1:
+            channels[name] = OpenEXR.Channel(channel.pixels)
+    header.pop("channels", None)
+    out = Path(folder) / f".{Path(path).stem}.rgb.exr"
+    OpenEXR.File(header, channels).write(str(out))
+    return out
