@@ -326,9 +326,13 @@ def _relit_layers(specs, settings, path) -> list[list]:
     if found:
         why = "; ".join(f"{name}: {reason.removeprefix('data: ')}" for name, reason in found.items())
         raise UnsupportedInput(f"{path}: nothing to relight, every R, G, B layer is data ({why}); --layers overrides")
+    from relight.files.metadata import integer_colour_channels
+
     names = ", ".join(safe_text(n) for n in specs[0].channelnames)
+    ints = [n for spec in specs for n in integer_colour_channels(spec)]
+    why = f" ({', '.join(map(safe_text, ints))}: 32-bit integers, IDs rather than colour)" if ints else ""
     raise UnsupportedInput(
-        f"{path}: no colour channels ({BASE_LAYER}: R, G, B, or layer.R/G/B) to work on; channels: {names}"
+        f"{path}: no colour channels ({BASE_LAYER}: R, G, B, or layer.R/G/B) to work on{why}; channels: {names}"
     )
 
 
@@ -369,10 +373,23 @@ def relight_file(
     compression chosen by the header policy (:mod:`relight.files.headers`): ``--compression``, else the
     input's, a lossy input compression replaced by a lossless one (said in the recipe's notes), a lossy
     ``--compression`` counted as a ``compression`` loss."""
+    from relight.errors import InputError
     from relight.files.headers import check_compression, compression_choice, compression_losses
     from relight.files.io import output_format, read_header
+    from relight.files.luminance_chroma import is_luminance_chroma
     from relight.files.outputs import verdict
 
+    try:
+        fmt, first_specs = read_header(task.source)
+        channels = set(first_specs[0].channelnames)
+        yc = fmt == "openexr" and "Y" in channels and not channels & set("RGB") and is_luminance_chroma(task.source)
+    except InputError:  # OpenImageIO refuses sub-sampled channels (RY, BY)
+        if not is_luminance_chroma(task.source):
+            raise
+        yc = True
+    if yc:
+        return _relight_luminance_chroma(task, planner, overwrite=overwrite, make_folders=make_folders,
+                                         on_written=on_written)  # fmt: skip
     requested = check_compression(getattr(planner.settings, "compression", None))
     out_format = output_format(task.output)
     if requested and out_format != "openexr":
@@ -390,6 +407,27 @@ def relight_file(
     if notes:
         recipe = dataclasses.replace(recipe, notes=(*recipe.notes, *notes))
     return recipe
+
+
+def _relight_luminance_chroma(task: Task, planner: Planner, **options) -> Recipe:
+    """A luminance/chroma EXR, decoded to RGB (:mod:`relight.files.luminance_chroma`), relit and written as RGB."""
+    import shutil
+    import tempfile
+
+    from relight.errors import RelightError
+    from relight.files.luminance_chroma import rgb_copy
+
+    folder = tempfile.mkdtemp(prefix="relight-yc-")
+    try:
+        rgb = rgb_copy(task.source, folder)
+        try:
+            recipe = relight_file(dataclasses.replace(task, source=str(rgb)), planner, **options)
+        except RelightError as exc:  # name the user's file, not the decoded copy
+            raise type(exc)(str(exc).replace(str(rgb), str(task.source))) from None
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    note = f"{task.output}: {task.source} is luminance/chroma (Y, RY, BY): decoded to RGB, written as RGB"
+    return dataclasses.replace(recipe, notes=(*recipe.notes, note))
 
 
 def _relight_file(
