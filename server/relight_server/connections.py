@@ -8,7 +8,8 @@ adds, per connection:
   is closed (a silent or half-sent header no longer holds a socket for minutes);
 - a connection limit: beyond ``max_connections`` the connection idle longest (waiting for a request or
   kept alive) is closed to make room, so idle sockets cannot lock others out; when every connection is
-  busy, the new one is answered 503 and closed;
+  busy, the new one is answered 503 and closed, unless its first line is ``GET /healthz`` (a few such
+  probes, :data:`HEALTH_PROBES`): the health check does not depend on the connection slots;
 - ``Connection: close`` on every early reply (a response that starts before its request's body was read
   to the end), after which the body is not read: the connection is half-closed once the reply is out and
   what the client still sends is discarded for at most :data:`LINGER_S` (a lingering close, as nginx's),
@@ -32,6 +33,7 @@ import contextvars
 import http
 import json
 import logging
+import re
 import time
 from collections import OrderedDict
 
@@ -45,6 +47,9 @@ from .problems import PROBLEM_TYPE, Problem
 LINGER_S = 2.0
 #: Bytes discarded at most while lingering.
 LINGER_BYTES = 16 * 1024 * 1024
+#: Connections past ``max_connections`` that may stay open long enough to show they are a health check
+#: (``GET /healthz``, answered even when every connection is busy); beyond, or when they are not, 503.
+HEALTH_PROBES = 16
 #: Seconds between two log lines of the same kind; the lines in between are counted, not written.
 LOG_INTERVAL_S = 10.0
 
@@ -115,6 +120,7 @@ class RelightProtocol(H11Protocol):
         self._lingering = 0  # bytes discarded while lingering, or 0 when not lingering
         self._real: asyncio.Transport | None = None
         self._held = None  # the request cycle whose keep-alive is off while its body is unread
+        self._probe: bytes | None = None  # past the connection limit: what it sent while it may be a health check
 
     @property
     def _idle(self) -> OrderedDict:
@@ -131,15 +137,43 @@ class RelightProtocol(H11Protocol):
         super().connection_made(_Transport(transport, self))
         self._arm_header_timer()
         if len(self.connections) > self.LIMITS.max_connections and not self._make_room():
-            self.on_reject("too-many-connections")
-            self._reply_and_close(
-                "too-many-connections",
-                f"{self.LIMITS.max_connections} connections are open and busy; retry after {self.RETRY_AFTER_S} s",
-                {"Retry-After": str(self.RETRY_AFTER_S)},
-                linger=False,  # overloaded: no time for this one
-            )
+            if self._probes() < HEALTH_PROBES:  # it may be a health check: its first line decides
+                self._probe = b""
+                self.server_state.relight_probes = self._probes() + 1
+                return
+            self._refuse_full()
             return
         self._idle[self] = None
+
+    def _probes(self) -> int:
+        return getattr(self.server_state, "relight_probes", 0)
+
+    def _refuse_full(self) -> None:
+        self.on_reject("too-many-connections")
+        self._reply_and_close(
+            "too-many-connections",
+            f"{self.LIMITS.max_connections} connections are open and busy; retry after {self.RETRY_AFTER_S} s",
+            {"Retry-After": str(self.RETRY_AFTER_S)},
+            linger=False,  # overloaded: no time for this one
+        )
+
+    def _end_probe(self) -> None:
+        if self._probe is not None:
+            self._probe = None
+            self.server_state.relight_probes = max(0, self._probes() - 1)
+
+    def _probe_data(self, data: bytes) -> bytes | None:
+        """A connection past the limit: its bytes until its first line shows whether it is a health check
+        (then they go to h11 and it is served), else None: it is refused, 503."""
+        self._probe += data
+        head = self._probe
+        if len(head) < len(b"HEAD /healthz ") and b"\n" not in head:
+            return b""  # not enough to tell yet
+        self._end_probe()
+        if re.match(rb"(GET|HEAD) /healthz[ ?]", head):
+            return head
+        self._refuse_full()
+        return None
 
     def _make_room(self) -> bool:
         """Close the connection idle longest (never this one); False when none is idle."""
@@ -177,6 +211,10 @@ class RelightProtocol(H11Protocol):
     # --- what h11 sees ----------------------------------------------------------------------------------
 
     def data_received(self, data: bytes) -> None:
+        if self._probe is not None:
+            data = self._probe_data(data)
+            if not data:
+                return
         if self._lingering:
             self._lingering += len(data)
             if self._lingering > LINGER_BYTES:
@@ -262,6 +300,7 @@ class RelightProtocol(H11Protocol):
         self._linger_timer = self.loop.call_later(LINGER_S, real.close)
 
     def connection_lost(self, exc) -> None:
+        self._end_probe()
         self._idle.pop(self, None)
         self._disarm_header_timer()
         if self._linger_timer is not None:

@@ -5,7 +5,7 @@ decodes and holds 16 times what is shown. :func:`read_layer` instead
 
 - reads the smallest MIP level of the part that is still at least ``long_edge`` on its long edge, when the
   file has MIP levels (a tiled, MIP-mapped EXR or TIFF: OpenImageIO reads that level alone);
-- reads it a band of scanlines at a time (OpenImageIO's ``read_scanlines``, tiled files too), keeps only the
+- reads it a band of scanlines at a time (``read_scanlines``; a row of tiles, ``read_tiles``), keeps only the
   layer's channels and averages each band down by a whole factor (a box filter) before the next is read:
   only one band of the full resolution is ever held;
 - looks at the job's cancel flag between bands (:func:`relight_server.jobs.cancel_point`).
@@ -15,6 +15,7 @@ What is left over the long edge (less than twice it) is resized by the caller wi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,13 +76,20 @@ def read_layer(path: str, part: int, channels_of, long_edge: int, check=None) ->
         idx = list(channels_of(full))
         level, spec = _level(inp, part, long_edge)
         factor = max(1, max(spec.width, spec.height) // long_edge)
-        step = factor * max(1, BAND_ROWS // factor)
+        unit = math.lcm(factor, spec.tile_height or 1)  # whole boxes, and whole tiles of a tiled file
+        step = unit * max(1, BAND_ROWS // unit)
         bands = []
         for y in range(spec.y, spec.y + spec.height, step):
             if check is not None:
                 check()
             end = min(y + step, spec.y + spec.height)
-            pixels = inp.read_scanlines(part, level, y, end, spec.z, 0, spec.nchannels, oiio.FLOAT)
+            if spec.tile_width:
+                x, z = spec.x, spec.z
+                pixels = inp.read_tiles(
+                    part, level, x, x + spec.width, y, end, z, z + max(1, spec.depth), 0, spec.nchannels, oiio.FLOAT
+                )
+            else:
+                pixels = inp.read_scanlines(part, level, y, end, spec.z, 0, spec.nchannels, oiio.FLOAT)
             if pixels is None:
                 raise InputError(f"cannot decode rows {y}-{end}: {inp.geterror() or oiio.geterror()}")
             band = np.asarray(pixels, dtype=np.float32).reshape(end - y, spec.width, spec.nchannels)[..., idx]
