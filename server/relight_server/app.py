@@ -248,6 +248,7 @@ async def healthz(request: Request) -> dict:
         "jobs": service.limits.jobs,
         "running": workers.running if workers else 0,
         "queued": workers.queued if workers else 0,
+        "held": workers.held if workers else 0,  # requests from their first byte to their answer
         "worker_restarts": workers.restarts if workers else 0,
     }
 

@@ -190,3 +190,19 @@ def hostile_server(tmp_path_factory):
     s = Server(tmp_path_factory.mktemp("hostile") / "tmp", *HOSTILE)
     yield s
     s.stop()
+
+
+#: The costly-client tests' limits (test_costly.py): one worker; 8 upload places (2 a client), 4 job places
+#: (2 a client); 8 MiB of pixels decoded free; 8 connections.
+COSTLY = (
+    *("--jobs", "1", "--queue", "3", "--uploads", "8", "--timeout-s", "120", "--max-connections", "8"),
+    *("--decode-free-mb", "8", "--body-timeout-s", "8", "--min-upload-rate-kib", "1", "--client-cpu-s", "100000"),
+    *("--max-body-mb", "64", "--worker-memory-mb", "3072"),
+)
+
+
+@pytest.fixture(scope="module")
+def costly_server(tmp_path_factory):
+    s = Server(tmp_path_factory.mktemp("costly") / "tmp", *COSTLY)
+    yield s
+    s.stop()
