@@ -4,6 +4,7 @@
     python benchmarks/bench_server.py --requests 40    # quicker
     python benchmarks/bench_server.py --attacks        # each attack against the default limits (a few minutes)
     python benchmarks/bench_server.py --memory-model   # peak memory per decoded byte, by format (jobs.WORKING_MEMORY)
+    python benchmarks/bench_server.py --costly         # costly and cross-site clients: a table (bench_costly.py)
 
 Each mode starts its own server (``python -m relight_server``, pip install ./server) on 127.0.0.1 on a free port.
 
@@ -73,14 +74,15 @@ def rss(pid: int) -> int:
 class Service:
     """``python -m relight_server`` on a free loopback port, its log in the work folder."""
 
-    def __init__(self, tmp: Path, *flags: str):
+    def __init__(self, tmp: Path, *flags: str, env: dict | None = None):
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             self.port = s.getsockname()[1]
         self.log_path = tmp / f"server-{self.port}.log"
         self.log = open(self.log_path, "w")
         cmd = [sys.executable, "-m", "relight_server", "--port", str(self.port), "--log-level", "warning", *flags]
-        self.proc = subprocess.Popen(cmd, env={**os.environ, "TMPDIR": str(tmp)}, stdout=self.log, stderr=self.log)
+        environ = {**os.environ, "TMPDIR": str(tmp), **(env or {})}
+        self.proc = subprocess.Popen(cmd, env=environ, stdout=self.log, stderr=self.log)
         self.base = f"http://127.0.0.1:{self.port}"
         for _ in range(600):
             try:
@@ -517,12 +519,18 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2, help="server worker processes (default 2)")
     ap.add_argument("--attacks", action="store_true", help="run the attacks instead of the load")
     ap.add_argument("--memory-model", action="store_true", help="measure a job's peak memory per decoded byte")
+    ap.add_argument("--costly", action="store_true", help="the attacks of costly and cross-site clients (a table)")
     ap.add_argument("--only", help="memory model: only the files whose name holds this")
     ap.add_argument("--server-flags", nargs=argparse.REMAINDER, help="attacks: more flags for the server")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-server-"))
     if args.memory_model:
         return memory_model(args, tmp)
+    if args.costly:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import bench_costly
+
+        return bench_costly.run(Service, tmp, args.jobs)
     return attacks(args, tmp) if args.attacks else load(args, tmp)
 
 

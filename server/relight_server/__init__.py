@@ -8,7 +8,11 @@
 - :mod:`.jobs`: what runs in the workers (header checks, the relight of one file, the OCIO export);
 - :mod:`.connections`: the HTTP connections under the app (uvicorn's h11 protocol with header timeout,
   connection limit, early replies that close, problem documents), rate-limited logs, the client going away;
-- :mod:`.access`: the API key, checked before routing; :mod:`.metrics`: Prometheus, bounded labels.
+- :mod:`.access`: the Host, the origin and the API key, checked once, before routing; :mod:`.share`: a fair
+  share per client (places, CPU seconds, turns); :mod:`.metrics`: Prometheus, bounded labels;
+- :mod:`.query`: the relight request's query parameters, one FastAPI dependency built from
+  :class:`relight.request.RelightRequest`; :mod:`.reduced`: previews decoded at reduced resolution;
+  :mod:`.head`: HEAD for every GET route.
 
 Only :mod:`.cli` and :mod:`.limits` are light; FastAPI, uvicorn, OpenImageIO and numba load when the
 server starts. The service uses only relight's public modules.

@@ -6,7 +6,10 @@ the private paths out of messages). The header is checked against the service's 
 is decoded (:func:`relight_server.jobs.check_header`).
 
 - :func:`info_job`: what the header says (parts, channels, layers, the detected colour space).
-- :func:`proxy_job`: one part's layer, downscaled with OpenImageIO to a long edge, as a float32 EXR that
+Pixels are decoded at reduced resolution (:mod:`relight_server.reduced`: a MIP level, or bands averaged down
+while they are read, the job's cancel flag looked at between bands), then resized by OpenImageIO.
+
+- :func:`proxy_job`: one part's layer, downscaled to a long edge, as a float32 EXR that
   keeps the file's colour space: the page sends it back for every preview instead of the whole frame.
 - :func:`preview_job`: a layer downscaled, relit as ``relight apply`` would (the same planner) and
   display-encoded (exposure, then the plain sRGB encoding or one of the config's views) into a PNG.
