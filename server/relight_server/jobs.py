@@ -158,7 +158,7 @@ def _scrub(text: object, *paths) -> str:
             text = text.replace(path, "upload")
             private = os.path.dirname(os.path.dirname(path))  # the server's private root
             if private and private != os.sep:
-                text = re.sub(re.escape(private) + r"[^\s()'\"]*", "upload", text)
+                text = re.sub(re.escape(private) + r"[^\s()'\":]*", "upload", text)  # (its names hold no colon)
                 # a message cut short (by a length limit) inside the path
                 text = re.sub(r"[^\s()'\"]+…", functools.partial(_cut_path, private), text)
     return safe_text(text)

@@ -73,18 +73,27 @@ def _reduced(src: str, expected_format: str, part: int, layer: str, long_edge: i
 
     format_name, _ = jobs.check_header(src, expected_format, jobs._LIMITS)
     read = read_layer(src, part, lambda spec: _channels(spec, part, layer), long_edge, check=jobs.cancel_point)
-    return downscale(read.rgb, long_edge), read.spec, format_name
+    size = preview_size(read.spec.width, read.spec.height, long_edge)  # the full frame's, not the reduced one's
+    return downscale(read.rgb, long_edge, size), read.spec, format_name
 
 
-def downscale(rgb: np.ndarray, long_edge: int) -> np.ndarray:
-    """``rgb`` resized by OpenImageIO (its default filter) so that its long edge is at most ``long_edge``."""
+def preview_size(width: int, height: int, long_edge: int) -> tuple[int, int]:
+    """The size of a ``width`` x ``height`` image scaled so that its long edge is at most ``long_edge``."""
+    if max(width, height) <= long_edge:
+        return width, height
+    scale = long_edge / max(width, height)
+    return max(1, round(width * scale)), max(1, round(height * scale))
+
+
+def downscale(rgb: np.ndarray, long_edge: int, size: tuple[int, int] | None = None) -> np.ndarray:
+    """``rgb`` resized by OpenImageIO (its default filter) so that its long edge is at most ``long_edge``,
+    or to ``size`` (width, height): that of the full-resolution image it was reduced from."""
     import OpenImageIO as oiio
 
     h, w = rgb.shape[:2]
-    if max(h, w) <= long_edge:
+    width, height = size or preview_size(w, h, long_edge)
+    if (width, height) == (w, h):
         return rgb
-    scale = long_edge / max(h, w)
-    width, height = max(1, round(w * scale)), max(1, round(h * scale))
     small = oiio.ImageBufAlgo.resize(oiio.ImageBuf(rgb), roi=oiio.ROI(0, width, 0, height, 0, 1, 0, 3))
     if small.has_error:
         raise UnsupportedInput(f"the preview could not be resized: {small.geterror()}")

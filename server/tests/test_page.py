@@ -190,9 +190,32 @@ def test_data_layers_are_named_as_relight_info_names_them_and_have_no_preview(se
 # --- previews against oiiotool ------------------------------------------------------------------------
 
 
+def box(pixels: np.ndarray, factor: int) -> np.ndarray:
+    """The mean of each ``factor`` x ``factor`` box (the last ones partial): a decode at reduced resolution."""
+    h, w, c = pixels.shape
+    padded = np.full((-(-h // factor) * factor, -(-w // factor) * factor, c), np.nan)
+    padded[:h, :w] = pixels
+    boxes = padded.reshape(padded.shape[0] // factor, factor, padded.shape[1] // factor, factor, c)
+    return np.nanmean(boxes, axis=(1, 3)).astype(np.float32)
+
+
+def reduced(relit: Path, tmp: Path, long_edge: int) -> Path:
+    """``relit`` as the service decodes a preview of it: box-averaged by the whole factor its long edge is
+    over ``long_edge`` (relight_server.reduced), before the resize; a relight by one matrix commutes with it."""
+    full = oiio.ImageBuf(str(relit)).get_pixels(oiio.FLOAT).astype(np.float64)
+    small = box(full, max(1, max(full.shape[:2]) // long_edge))
+    out = tmp / f"reduced{len(list(tmp.iterdir()))}.exr"
+    spec = oiio.ImageSpec(small.shape[1], small.shape[0], 3, "float")
+    buf = oiio.ImageBuf(spec)
+    buf.set_pixels(oiio.ROI(), small)
+    assert buf.write(str(out)), oiio.geterror()
+    return out
+
+
 def oiiotool_preview(relit: Path, tmp: Path, size: str, *display: str) -> np.ndarray:
     out = tmp / f"expected{len(list(tmp.iterdir()))}.png"
-    run("oiiotool", str(relit), "--resize", size, *display, "-d", "uint8", "-o", str(out))
+    source = reduced(relit, tmp, max(int(n) for n in size.split("x")))
+    run("oiiotool", str(source), "--resize", size, *display, "-d", "uint8", "-o", str(out))
     return oiio.ImageBuf(str(out)).get_pixels(oiio.UINT8)
 
 
@@ -204,6 +227,8 @@ def assert_close(got: np.ndarray, want: np.ndarray) -> None:
 
 
 def test_preview_is_relight_apply_downscaled_and_encoded_by_oiiotool(server, files, tmp_path):
+    """relight apply's output, decoded at reduced resolution (box-averaged by a whole factor), resized and
+    display-encoded by oiiotool: the preview, within one 8-bit code."""
     params = query(source=SKY, to=YELLOW, preview=256, exposure=-1)
     code, headers, body = server.post("/v1/preview?" + params, EXAMPLE.read_bytes())
     assert code == 200, body
@@ -260,7 +285,9 @@ def test_delta_e00_matches_colour_science_on_relight_apply_outputs(server, files
     small = []
     for method in ("bilinear", "classical"):
         out = tmp_path / f"{method}_256.exr"
-        run("oiiotool", str(files[method]), "--resize", "256x154", "-d", "float", "-o", str(out))
+        run(
+            "oiiotool", str(reduced(files[method], tmp_path, 256)), "--resize", "256x154", "-d", "float", "-o", str(out)
+        )
         small.append(oiio.ImageBuf(str(out)).get_pixels(oiio.FLOAT).astype(np.float64))
     rec709 = colour.RGB_COLOURSPACES["ITU-R BT.709"].matrix_RGB_to_XYZ
     d65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
