@@ -400,7 +400,8 @@ export class GPUView {
     return rows;
   }
 
+  // Wait for the GPU to finish this context's work: a one-pixel read (Chromium's gl.finish() only flushes).
   finish() {
-    this.gl.finish();
+    this.gl.readPixels(0, 0, 1, 1, this.gl.RGBA, this.gl.UNSIGNED_BYTE, this.pixel || (this.pixel = new Uint8Array(4)));
   }
 }
