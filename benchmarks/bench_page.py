@@ -11,8 +11,8 @@ photograph resized to 1920×1080, and for each method with every panel (3), the 
 showing it:
 
 - drags the exposure slider with the mouse (`--moves` steps) and reads the page's `relight-frame` User Timing
-  measures (input event to the end of the draw, after a one-pixel read waits for the GPU: 3 panels, the wipe and the ΔE00 map),
-  and the requests the page sent during the drag (performance resource entries: must be 0);
+  measures (input event to the end of the draw, after a one-pixel read waits for the GPU: 3 panels, the
+  wipe and the ΔE00 map), and the requests the page sent during the drag (performance resource entries: must be 0);
 - times one panel's shader pass alone (`relightPage.timePass`: draw, wait) at the panel's size and at
   the proxy's full 2 MP.
 
