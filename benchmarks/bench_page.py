@@ -132,10 +132,15 @@ def measure(driver, method: str, moves: int, passes: int) -> dict:
     )
     size = driver.execute_script("const c = document.getElementById('panel-0'); return [c.width, c.height]")
     timed = "return relightPage.timePass(0, arguments[0], arguments[1], arguments[2])"
-    panel = driver.execute_script(timed, *size, passes)[2:]  # the first two warm up
-    full = driver.execute_script(timed, *PROXY, passes)[2:]
+    panel = driver.execute_script(timed, *size, passes + 1)[1:]  # the first warms up
+    full = driver.execute_script(timed, *PROXY, passes + 1)[1:]
     return {"frames": np.array(frames), "requests": requests, "panel": np.array(panel), "full": np.array(full),
             "size": size}  # fmt: skip
+
+
+def pooled(runs: list[dict]) -> dict:
+    out = {k: np.concatenate([r[k] for r in runs]) for k in ("frames", "panel", "full")}
+    return {**out, "requests": sum(r["requests"] for r in runs), "size": runs[0]["size"]}
 
 
 def table(results: dict, moves: int, proxy_shape) -> str:
@@ -161,7 +166,8 @@ def table(results: dict, moves: int, proxy_shape) -> str:
         "Written by `python benchmarks/bench_page.py` (this file is its output). Headless Chromium with WebGL2 on "
         "**SwiftShader** (the CPU draws: no GPU) on a **loaded 2-core machine**, 1280×800 at devicePixelRatio 1, "
         f"a {proxy_shape[1]}×{proxy_shape[0]} (2 MP) half-float proxy texture, every panel, the wipe and the "
-        f"ΔE00 map showing the method; the exposure slider dragged with the mouse ({moves} moves). The ratios "
+        f"ΔE00 map showing the method; the exposure slider dragged with the mouse ({moves} moves a method, in "
+        "two drags, classical, bilinear, bilinear, classical). The ratios "
         "are the result; absolute times are this machine's. The paper's section 6 measured 170 frames a second "
         "for classical and 160 for bilinear on its GPU: a ratio of 1.06.\n\n"
         "Targets (issue 24): `relight-frame` p95 ≤ 33 ms at a 2 MP proxy, bilinear ≤ 1.1 × classical, no request "
@@ -172,8 +178,8 @@ def table(results: dict, moves: int, proxy_shape) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--moves", type=int, default=30, help="mouse moves of the drag, per method")
-    ap.add_argument("--passes", type=int, default=12, help="timed shader passes, per method and size")
+    ap.add_argument("--moves", type=int, default=40, help="mouse moves of the drags, per method (two drags)")
+    ap.add_argument("--passes", type=int, default=16, help="shader passes timed, per method and size")
     ap.add_argument("--out", default=str(ROOT / "docs" / "page_benchmark.md"), help="the table's file, or -")
     args = ap.parse_args()
     from selenium.webdriver.common.by import By
@@ -191,9 +197,10 @@ def main() -> int:
             settle(driver)
             shape = driver.execute_script("const g = relightPage.state.proxy.grid; return [g.height, g.width]")
             measure(driver, "bilinear", 4, 3)  # warm up: shaders compiled, textures uploaded
-            results = {}
-            for method in ("classical", "bilinear"):
-                results[method] = measure(driver, method, args.moves, args.passes)
+            runs = {"classical": [], "bilinear": []}
+            for method in ("classical", "bilinear", "bilinear", "classical"):  # ABBA: the machine's drift cancels
+                runs[method].append(measure(driver, method, args.moves // 2, args.passes // 2))
+            results = {m: pooled(r) for m, r in runs.items()}
         finally:
             driver.quit()
             proc.terminate()

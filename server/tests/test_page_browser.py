@@ -708,12 +708,11 @@ def screenshot(path: Path) -> None:
     """The page on the example: three panels, the ΔE00 map and the wipe, the blend at 0.7."""
     with tempfile.TemporaryDirectory() as tmp:
         server = PageServer(Path(tmp), "--jobs", "2")
-        driver = chromium(Path(tmp), size=(1500, 1180))
+        driver = chromium(Path(tmp))  # 1280x800: the panels and their controls together
         try:
             driver.get(server.url("/"))
             WebDriverWait(driver, 30).until(lambda d: d.find_elements(By.ID, "panel-0"))
             settle(driver)
-            Select(driver.find_element(By.ID, "preview-size")).select_by_value("512")
             driver.find_element(By.ID, "example").click()
             settle(driver)
             Select(driver.find_element(By.ID, "control-mode")).select_by_value("blend")

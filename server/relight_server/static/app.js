@@ -89,23 +89,28 @@ function view(id, kind = "relight") {
   return state.views.get(id);
 }
 
+// The panels' figures: those kept keep their canvas and its WebGL context (a page holds 16 at most).
 function buildPanels() {
   const holder = $("panels");
-  const kept = [...holder.querySelectorAll("select")].map((s) => s.value);
   const n = Number($("panel-count").value);
-  for (const id of [...state.views.keys()]) if (id.startsWith("panel-")) state.views.delete(id);
-  holder.textContent = "";
   const methods = state.methods.map((m) => [m.name, `${m.name} (${m.needs})`]);
+  for (let i = holder.children.length - 1; i >= n; i -= 1) {
+    holder.children[i].remove();
+    state.views.delete(`panel-${i}`);
+  }
   for (let i = 0; i < n; i += 1) {
-    const figure = document.createElement("figure");
-    figure.className = "panel";
-    figure.id = `panel-${i}-figure`;
-    figure.innerHTML = `<div class="panel-head"><label for="panel-${i}-method">Panel ${i + 1}</label>
-      <select id="panel-${i}-method"></select></div>
-      <canvas id="panel-${i}" role="img"></canvas>`;
-    holder.append(figure);
-    options($(`panel-${i}-method`), methods, kept[i] || DEFAULT_METHODS[i]);
-    $(`panel-${i}-method`).addEventListener("change", () => changed());
+    const kept = $(`panel-${i}-method`)?.value;
+    if (!$(`panel-${i}-figure`)) {
+      const figure = document.createElement("figure");
+      figure.className = "panel";
+      figure.id = `panel-${i}-figure`;
+      figure.innerHTML = `<div class="panel-head"><label for="panel-${i}-method">Panel ${i + 1}</label>
+        <select id="panel-${i}-method"></select></div>
+        <canvas id="panel-${i}" role="img"></canvas>`;
+      holder.append(figure);
+      $(`panel-${i}-method`).addEventListener("change", () => changed());
+    }
+    options($(`panel-${i}-method`), methods, kept || DEFAULT_METHODS[i]);
   }
   const panels = [...Array(n).keys()].map((i) => [String(i), `panel ${i + 1}`]);
   const pick = (id, fallback) => {
@@ -179,7 +184,7 @@ const keyOf = (path, params) => path + JSON.stringify(params);
 
 // `fetcher(signal)` once per key; keys not wanted any more are dropped while they wait for a place.
 // Only fetchWanted asks (state.fetching): a frame drawn during a drag uses what is already here.
-function need(key, fetcher, store) {
+function need(key, fetcher, store, bound = 24) {
   state.wanted.add(key);
   if (store.has(key)) return store.get(key);
   if (state.fetching && !state.pending.has(key)) {
@@ -187,7 +192,7 @@ function need(key, fetcher, store) {
     const promise = fetcher(control.signal)
       .then((value) => {
         store.set(key, value);
-        if (store.size > 24) store.delete(store.keys().next().value); // bounded: the oldest go
+        if (store.size > bound) store.delete(store.keys().next().value); // bounded: the oldest go
         return value;
       })
       .finally(() => state.pending.delete(key));
@@ -258,7 +263,7 @@ function panelSource(which) {
   if (!state.image || !state.proxy) return null;
   const params = { ...proxyParams(), ...relightParams(method) };
   const path = `/v1/images/${state.image.id}/proxy`;
-  const relit = need(keyOf(path, params), (signal) => fetchImageGrid(path, params, `Relighting (${method})`, signal), state.relit);
+  const relit = need(keyOf(path, params), (signal) => fetchImageGrid(path, params, `Relighting (${method})`, signal), state.relit, 6);
   if (!relit) return null;
   return { relight: IDENTITY, image: `relit:${keyOf(path, params)}`, grid: relit.grid, plan, served: true };
 }

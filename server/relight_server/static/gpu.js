@@ -101,8 +101,9 @@ void main() {
 }
 `;
 
+// DISPLAY (a #define of the program: SwiftShader runs both sides of a branch, so each variant is its own
+// program): 0 linear (for checks), 1 clip and the sRGB encoding, 2 the view's 3D LUT.
 const DISPLAY = `
-uniform int uDisplay;          // 0: linear (for checks), 1: clip and sRGB encoding, 2: the view's 3D LUT
 uniform highp sampler3D uLut;
 uniform vec2 uShaper;          // the LUT's log2 shaper: lowest and highest stop (relight_server.gpu_data)
 vec3 srgb(vec3 v) {
@@ -110,12 +111,16 @@ vec3 srgb(vec3 v) {
   return mix(12.92 * v, 1.055 * pow(v, vec3(1.0 / 2.4)) - 0.055, step(vec3(0.0031308), v));
 }
 vec3 display(vec3 rgb) {
-  if (uDisplay == 0) return rgb;
-  if (uDisplay == 1) return srgb(rgb);
+#if DISPLAY == 0
+  return rgb;
+#elif DISPLAY == 1
+  return srgb(rgb);
+#else
   float lo = exp2(uShaper.x);
   vec3 s = clamp((log2(max(rgb, 0.0) + lo) - uShaper.x) / (uShaper.y - uShaper.x), 0.0, 1.0);
   float n = float(textureSize(uLut, 0).x);
   return texture(uLut, (s * (n - 1.0) + 0.5) / n).rgb;  // texel centres: the grid's points
+#endif
 }
 `;
 
@@ -123,27 +128,13 @@ const RELIGHT_FRAGMENT = `#version 300 es
 precision highp float;
 precision highp int;
 uniform sampler2D uImage;      // what the panel relights (or the service's relit proxy, with an identity)
-uniform sampler2D uOriginal;   // the wipe's left side
 uniform float uGain;           // 2^exposure, in scene-linear Rec.709
-uniform float uSplit;          // the wipe: left of this fraction of the width, the original; < 0: none
-uniform float uWidth;          // the target's width in pixels (the wipe's white line)
 in vec2 vUv;
 flat in mat3 vDivide;
 flat in mat3 vMultiply;
 out vec4 outColor;
 ${DISPLAY}
 void main() {
-  if (uSplit >= 0.0) {
-    float x = min(floor(uSplit * uWidth), uWidth - 1.0);
-    if (floor(gl_FragCoord.x) == x) {
-      outColor = vec4(1.0);
-      return;
-    }
-    if (gl_FragCoord.x < x) {
-      outColor = vec4(display(texture(uOriginal, vUv).rgb * uGain), 1.0);
-      return;
-    }
-  }
   vec3 c = texture(uImage, vUv).rgb;
   vec3 rgb = vMultiply * (vDivide * c);  // (c ⊘ old) ⊗ new, or the plan's matrix
   outColor = vec4(display(rgb * uGain), 1.0);
@@ -157,7 +148,7 @@ uniform sampler2D uImageA;
 uniform sampler2D uImageB;
 uniform float uGain;
 uniform float uTop;            // ΔE00 shown white
-uniform int uValues;           // 1: ΔE00 itself in red (a float target, for the statistics)
+// VALUES (a #define): 1, ΔE00 itself in red (a float target, for the statistics); 0, the ramp
 uniform mat3 uToXYZ;           // scene-linear Rec.709 -> CIE XYZ
 uniform vec3 uWhite;           // D65's XYZ
 in vec2 vUv;
@@ -217,12 +208,12 @@ void main() {
   vec3 a = vMultiplyA * (vDivideA * texture(uImageA, vUv).rgb) * uGain;
   vec3 b = vMultiplyB * (vDivideB * texture(uImageB, vUv).rgb) * uGain;
   float de = deltaE00(lab(uToXYZ * a), lab(uToXYZ * b));
-  if (uValues == 1) {
-    outColor = vec4(de, 0.0, 0.0, 1.0);
-    return;
-  }
+#if VALUES == 1
+  outColor = vec4(de, 0.0, 0.0, 1.0);
+#else
   float s = clamp(de / uTop, 0.0, 1.0);
   outColor = vec4(clamp(vec3(3.0 * s, 3.0 * s - 1.0, 3.0 * s - 2.0), 0.0, 1.0), 1.0);  // relight.example.heat
+#endif
 }
 `;
 
@@ -277,7 +268,9 @@ function setRelight(gl, program, name, r) {
 
 // --- one canvas, one context ---------------------------------------------------------------------------
 
-function compile(gl, vertex, fragment) {
+// A program; `defines` go after the fragment shader's #version line.
+function compile(gl, vertex, fragment, defines = "") {
+  fragment = fragment.replace("#version 300 es\n", `#version 300 es\n${defines}`);
   const program = gl.createProgram();
   for (const [type, source] of [[gl.VERTEX_SHADER, vertex], [gl.FRAGMENT_SHADER, fragment]]) {
     const shader = gl.createShader(type);
@@ -301,7 +294,7 @@ export class GPUView {
     this.kind = kind;
     this.floatTargets = !!gl.getExtension("EXT_color_buffer_float");
     gl.getExtension("OES_texture_float_linear");
-    this.program = kind === "delta" ? compile(gl, DELTA_VERTEX, DELTA_FRAGMENT) : compile(gl, RELIGHT_VERTEX, RELIGHT_FRAGMENT);
+    this.programs = new Map(); // variant -> program
     this.textures = new Map(); // name -> {texture, width, height, grid}
     this.vao = gl.createVertexArray();
   }
@@ -336,6 +329,17 @@ export class GPUView {
     this.textures.set(name, { texture, grid, target });
   }
 
+  _use(variant) {
+    const gl = this.gl;
+    if (!this.programs.has(variant)) {
+      const [vertex, fragment] = this.kind === "delta" ? [DELTA_VERTEX, DELTA_FRAGMENT] : [RELIGHT_VERTEX, RELIGHT_FRAGMENT];
+      const name = this.kind === "delta" ? "VALUES" : "DISPLAY";
+      this.programs.set(variant, compile(gl, vertex, fragment, `#define ${name} ${variant}\n`));
+    }
+    this.program = this.programs.get(variant);
+    gl.useProgram(this.program);
+  }
+
   _bind(unit, uniform, name) {
     const gl = this.gl;
     const t = this.textures.get(name);
@@ -345,12 +349,30 @@ export class GPUView {
   }
 
   // Draw `frame` into the canvas (width × height device pixels), or into a float target for a check.
-  // frame: {relight, image, original, gain, display, split} or, for "delta": {a, b, imageA, imageB, gain, top}
+  // frame: {relight, image, original, gain, display, split} or, for "delta": {a, b, imageA, imageB, gain, top}.
+  // The wipe (`split`, a fraction of the width): the original left of it, the panel right, a white line.
   draw(frame, width, height, target = null) {
     const gl = this.gl;
     gl.bindFramebuffer(gl.FRAMEBUFFER, target);
     gl.viewport(0, 0, width, height);
-    gl.useProgram(this.program);
+    if (frame.split === undefined || frame.split === null) return this._pass(frame, width, height);
+    const x = Math.min(Math.floor(frame.split * width), width - 1);
+    gl.enable(gl.SCISSOR_TEST);
+    gl.scissor(0, 0, x, height);
+    this._pass({ ...frame, relight: IDENTITY, image: frame.original || frame.image }, width, height);
+    gl.scissor(x + 1, 0, width - x - 1, height);
+    this._pass(frame, width, height);
+    gl.scissor(x, 0, 1, height);
+    gl.clearColor(1, 1, 1, 1);
+    gl.clear(gl.COLOR_BUFFER_BIT);
+    gl.disable(gl.SCISSOR_TEST);
+  }
+
+  _pass(frame, width, height) {
+    const gl = this.gl;
+    const lut = this.textures.get("lut");
+    const display = frame.display === "lut" && !lut ? "srgb" : frame.display;
+    this._use(this.kind === "delta" ? (frame.values ? 1 : 0) : { linear: 0, srgb: 1, lut: 2 }[display]);
     gl.bindVertexArray(this.vao);
     const u = (name) => gl.getUniformLocation(this.program, name);
     gl.uniform1f(u("uGain"), frame.gain);
@@ -360,20 +382,13 @@ export class GPUView {
       this._bind(0, "uImageA", frame.imageA);
       this._bind(1, "uImageB", frame.imageB);
       gl.uniform1f(u("uTop"), frame.top);
-      gl.uniform1i(u("uValues"), frame.values ? 1 : 0);
       gl.uniformMatrix3fv(u("uToXYZ"), false, columns(REC709_TO_XYZ));
       gl.uniform3fv(u("uWhite"), D65);
     } else {
       setRelight(gl, this.program, "uRelight", frame.relight);
       this._bind(0, "uImage", frame.image);
-      this._bind(1, "uOriginal", frame.original || frame.image);
       this._bind(2, "uLut", "lut");
-      const lut = this.textures.get("lut");
-      const display = frame.display === "lut" && !lut ? "srgb" : frame.display;
-      gl.uniform1i(u("uDisplay"), { linear: 0, srgb: 1, lut: 2 }[display]);
       gl.uniform2f(u("uShaper"), lut ? lut.grid.params[0] : 0, lut ? lut.grid.params[1] : 1);
-      gl.uniform1f(u("uSplit"), frame.split ?? -1);
-      gl.uniform1f(u("uWidth"), width);
     }
     gl.drawArrays(gl.TRIANGLES, 0, 3);
   }
