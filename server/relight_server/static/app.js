@@ -90,23 +90,28 @@ function view(id, kind = "relight") {
   return state.views.get(id);
 }
 
+// The panels' figures: those kept keep their canvas and its WebGL context (a page holds 16 at most).
 function buildPanels() {
   const holder = $("panels");
-  const kept = [...holder.querySelectorAll("select")].map((s) => s.value);
   const n = Number($("panel-count").value);
-  for (const id of [...state.views.keys()]) if (id.startsWith("panel-")) state.views.delete(id);
-  holder.textContent = "";
   const methods = state.methods.map((m) => [m.name, `${m.name} (${m.needs})`]);
+  for (let i = holder.children.length - 1; i >= n; i -= 1) {
+    holder.children[i].remove();
+    state.views.delete(`panel-${i}`);
+  }
   for (let i = 0; i < n; i += 1) {
-    const figure = document.createElement("figure");
-    figure.className = "panel";
-    figure.id = `panel-${i}-figure`;
-    figure.innerHTML = `<div class="panel-head"><label for="panel-${i}-method">Panel ${i + 1}</label>
-      <select id="panel-${i}-method"></select></div>
-      <canvas id="panel-${i}" role="img"></canvas>`;
-    holder.append(figure);
-    options($(`panel-${i}-method`), methods, kept[i] || DEFAULT_METHODS[i]);
-    $(`panel-${i}-method`).addEventListener("change", () => changed());
+    const kept = $(`panel-${i}-method`)?.value;
+    if (!$(`panel-${i}-figure`)) {
+      const figure = document.createElement("figure");
+      figure.className = "panel";
+      figure.id = `panel-${i}-figure`;
+      figure.innerHTML = `<div class="panel-head"><label for="panel-${i}-method">Panel ${i + 1}</label>
+        <select id="panel-${i}-method"></select></div>
+        <canvas id="panel-${i}" role="img"></canvas>`;
+      holder.append(figure);
+      $(`panel-${i}-method`).addEventListener("change", () => changed());
+    }
+    options($(`panel-${i}-method`), methods, kept || DEFAULT_METHODS[i]);
   }
   const panels = [...Array(n).keys()].map((i) => [String(i), `panel ${i + 1}`]);
   const pick = (id, fallback) => {
@@ -180,7 +185,7 @@ const keyOf = (path, params) => path + JSON.stringify(params);
 
 // `fetcher(signal)` once per key; keys not wanted any more are dropped while they wait for a place.
 // Only fetchWanted asks (state.fetching): a frame drawn during a drag uses what is already here.
-function need(key, fetcher, store) {
+function need(key, fetcher, store, bound = 24) {
   state.wanted.add(key);
   if (store.has(key)) return store.get(key);
   if (state.fetching && !state.pending.has(key)) {
@@ -188,7 +193,7 @@ function need(key, fetcher, store) {
     const promise = fetcher(control.signal)
       .then((value) => {
         store.set(key, value);
-        if (store.size > 24) store.delete(store.keys().next().value); // bounded: the oldest go
+        if (store.size > bound) store.delete(store.keys().next().value); // bounded: the oldest go
         return value;
       })
       .finally(() => state.pending.delete(key));
@@ -259,7 +264,7 @@ function panelSource(which) {
   if (!state.image || !state.proxy) return null;
   const params = { ...proxyParams(), ...relightParams(method) };
   const path = `/v1/images/${state.image.id}/proxy`;
-  const relit = need(keyOf(path, params), (signal) => fetchImageGrid(path, params, `Relighting (${method})`, signal), state.relit);
+  const relit = need(keyOf(path, params), (signal) => fetchImageGrid(path, params, `Relighting (${method})`, signal), state.relit, 6);
   if (!relit) return null;
   return { relight: IDENTITY, image: `relit:${keyOf(path, params)}`, grid: relit.grid, plan, served: true };
 }
@@ -770,6 +775,32 @@ window.relightPage = {
     let text = "";
     for (let i = 0; i < bytes.length; i += 32768) text += String.fromCharCode(...bytes.subarray(i, i + 32768));
     return { width, height, data: btoa(text) };
+  },
+  // One panel's pass alone, `count` times into a width × height 8-bit target, each to the GPU's finish:
+  // the shader's own time (benchmarks/bench_page.py compares the methods with it), in milliseconds.
+  timePass(which, width, height, count) {
+    const source = panelSource(String(which));
+    if (!source || !state.proxy) return null;
+    const gpu = view(`panel-${which}`);
+    const gl = gpu.gl;
+    const texture = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, texture);
+    gl.texStorage2D(gl.TEXTURE_2D, 1, gl.RGBA8, width, height);
+    const fbo = gl.createFramebuffer();
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
+    gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
+    const frame = { relight: source.relight, image: source.image, gain: 1, display: "srgb" };
+    const times = [];
+    for (let i = 0; i < count; i += 1) {
+      const t0 = performance.now();
+      gpu.draw(frame, width, height, fbo);
+      gpu.finish();
+      times.push(performance.now() - t0);
+    }
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    gl.deleteFramebuffer(fbo);
+    gl.deleteTexture(texture);
+    return times;
   },
 };
 
