@@ -174,7 +174,7 @@ def guarded_plan(method, source, target, ctx: Context) -> Plan:
     (:mod:`relight.colorimetry.guard`): each light checked, a light to itself the identity (exactly, for
     every method), the method's own conditioning test, no raw numpy error, the plan's grey gain checked.
     Warnings go into ``plan.warnings``; a refusal is an :class:`~relight.errors.UnstableRelight`."""
-    notes = guard.check_lights(source, target, ctx.space, method.name, cmfs=ctx.cmfs)  # the plan runs method.check
+    notes = guard.check_lights(source, target, ctx.space, cmfs=ctx.cmfs)  # the method's own check: in its plan
     if guard.same_light(source, target):
         return Plan(f"identity: the old and new lights are the same light ({source.name})", np.eye(3), None, notes)
     try:

@@ -143,4 +143,4 @@ def check_lights(source, target, space, method: str, *, files: bool = True) -> t
     method_obj = get_method(method)
     ctx = Context(space)
     check = None if method_obj.check is None else (lambda s, t: method_obj.check(s, t, ctx))
-    return guard.check_lights(*resolved, space, method_obj.name, cmfs=ctx.cmfs, method_check=check)
+    return guard.check_lights(*resolved, space, cmfs=ctx.cmfs, method_check=check)

@@ -226,8 +226,9 @@ def same_light(source, target) -> bool:
     )
 
 
-def check_lights(source, target, space, method: str, *, cmfs: str = "CIE 1931 2 Degree Standard Observer",
-                 method_check=None) -> tuple[str, ...]:  # fmt: skip
+def check_lights(
+    source, target, space, *, cmfs: str = "CIE 1931 2 Degree Standard Observer", method_check=None
+) -> tuple[str, ...]:
     """Warnings for a pair of resolved lights, or an :class:`UnstableRelight`: each light checked
     (:func:`check_light`), then, unless they are the same light, ``method_check(source, target)`` (the
     method's own cheap test, e.g. classical's divisor or a CAT's cones; it returns warnings or raises)."""
