@@ -345,3 +345,37 @@ def test_the_ocio_export_refuses_what_the_api_refuses(capsys, tmp_path):
     )
     assert kind == "refused" and rc == 2 and err.strip() == f"relight: error: {texts[0]}"
     assert not (tmp_path / "x").exists() or not any((tmp_path / "x").iterdir())
+
+
+def test_no_training_pair_is_regularised():
+    """The fits' condition limits are past every training pair's (the protocol's lights): regularisation
+    touches only lights the accuracy study never fits on (narrow-band, 1 nm lasers)."""
+    from relight.methods import rootpoly, spectral
+    from relight.methods.training import measured_reflectances, training_lights
+
+    cmfs = "CIE 1931 2 Degree Standard Observer"
+    refl, lights = measured_reflectances(cmfs), training_lights(cmfs)
+    names = list(lights)
+    rng = np.random.default_rng(22)
+    for space in ("lin_rec709", "ACES2065-1"):
+        ws = relight.working_space(space)
+        colours = {
+            n: spectral.colours_under(np.vstack([np.ones(refl.shape[1]), refl]), lights[n][1], ws, cmfs) for n in names
+        }
+        pairs = [tuple(rng.choice(len(names), 2, replace=False)) for _ in range(40)] + [
+            (names.index("Planckian 1500K"), names.index("A"))
+        ]
+        fit, poly = [], []
+        for a, b in pairs:
+            cs, ct = colours[names[a]], colours[names[b]]
+            spectral.fit_matrix(cs[1:], ct[1:], cs[0], ct[0], report=fit)
+            jac = rootpoly.de94_jacobians(ct[1:], ct[0], ws)
+            rootpoly.fit_weighted(rootpoly.terms(cs[1:]), ct[1:], jac, rootpoly.terms(cs[0]), ct[0], report=poly)
+        assert max(fit) < guard.FIT_CONDITION_LIMIT / 10 and max(poly) < guard.ROOTPOLY_CONDITION_LIMIT / 5, (
+            max(fit),
+            max(poly),
+        )
+    lps = spectral.colours_under(
+        refl, spectral.light_on_grid(relight.engine.plan_relight("LPS", "LPS").source, cmfs), ws, cmfs
+    )
+    assert guard.regularised_normal(lps.T @ lps)[1] > guard.FIT_CONDITION_LIMIT  # and LPS is past it
