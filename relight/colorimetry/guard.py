@@ -357,7 +357,7 @@ def _short(v) -> str:
 
 def grey_gain(plan, source, target, space) -> float:
     """How much a plan amplifies a neutral pixel beyond the lights' own scale:
-    ``max_c |relight(1, 1, 1)_c| · max_c |old_c| / max_c |new_c|`` (1 for a light to itself, about 1-5
+    ``max_c |relight(1, 1, 1)_c| · max_c |old_c| / max_c |new_c|`` (1 for a light to itself, a few
     between ordinary lights; the lights' largest components, not their luminances, set the scale, so that a
     saturated light of low luminance, such as a blue primary, is not taken for a dim one). NaN for light
     maps (a per-pixel plan of maps is regularised pixel by pixel)."""
