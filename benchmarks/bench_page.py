@@ -143,7 +143,7 @@ def pooled(runs: list[dict]) -> dict:
     return {**out, "requests": sum(r["requests"] for r in runs), "size": runs[0]["size"]}
 
 
-def table(results: dict, moves: int, proxy_shape) -> str:
+def table(results: dict, moves: int, proxy_shape, load=(0.0, 0.0)) -> str:
     p = lambda a, q: float(np.percentile(a, q))  # noqa: E731
     c, b = results["classical"], results["bilinear"]
     lines = [
@@ -167,23 +167,26 @@ def table(results: dict, moves: int, proxy_shape) -> str:
         "**SwiftShader** (the CPU draws: no GPU) on a **loaded 2-core machine**, 1280×800 at devicePixelRatio 1, "
         f"a {proxy_shape[1]}×{proxy_shape[0]} (2 MP) half-float proxy texture, every panel, the wipe and the "
         f"ΔE00 map showing the method; the exposure slider dragged with the mouse ({moves} moves a method, in "
-        "two drags, classical, bilinear, bilinear, classical). The ratios "
+        "four drags, in the order classical, bilinear, bilinear, classical, twice). The ratios "
         "are the result; absolute times are this machine's. The paper's section 6 measured 170 frames a second "
         "for classical and 160 for bilinear on its GPU: a ratio of 1.06.\n\n"
         "Targets (issue 24): `relight-frame` p95 ≤ 33 ms at a 2 MP proxy, bilinear ≤ 1.1 × classical, no request "
         "with pixel data during a drag.\n\n"
+        f"The machine's load average (1 minute) was {load[0]:.1f} when the run began and {load[1]:.1f} when it "
+        f"ended, on {os.cpu_count()} cores: SwiftShader's threads shared them with other work.\n\n"
     )
     return head + "\n".join(lines) + "\n"
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--moves", type=int, default=40, help="mouse moves of the drags, per method (two drags)")
+    ap.add_argument("--moves", type=int, default=40, help="mouse moves of the drags, per method (four drags)")
     ap.add_argument("--passes", type=int, default=16, help="shader passes timed, per method and size")
     ap.add_argument("--out", default=str(ROOT / "docs" / "page_benchmark.md"), help="the table's file, or -")
     args = ap.parse_args()
     from selenium.webdriver.common.by import By
 
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         image = tmp / "MtTamWest_2MP.exr"
@@ -198,14 +201,15 @@ def main() -> int:
             shape = driver.execute_script("const g = relightPage.state.proxy.grid; return [g.height, g.width]")
             measure(driver, "bilinear", 4, 3)  # warm up: shaders compiled, textures uploaded
             runs = {"classical": [], "bilinear": []}
-            for method in ("classical", "bilinear", "bilinear", "classical"):  # ABBA: the machine's drift cancels
-                runs[method].append(measure(driver, method, args.moves // 2, args.passes // 2))
+            order = ("classical", "bilinear", "bilinear", "classical") * 2  # ABBA ABBA: the machine's drift cancels
+            for method in order:
+                runs[method].append(measure(driver, method, args.moves // 4, args.passes // 4))
             results = {m: pooled(r) for m, r in runs.items()}
         finally:
             driver.quit()
             proc.terminate()
             proc.wait(20)
-    text = table(results, args.moves, shape)
+    text = table(results, args.moves, shape, (load_before, os.getloadavg()[0]))
     if args.out == "-":
         print(text)
     else:

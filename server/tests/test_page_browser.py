@@ -502,9 +502,9 @@ REC709 = "Linear Rec.709 (sRGB)"  # the built-in config's name of lin_rec709
 def test_gpu_panels_are_relight_on_the_same_proxy(driver, server):
     load(driver, server)
     proxy, key = page_proxy(driver, server)
-    panel = driver.find_element(By.ID, "panel-0")
-    # the proxy is sized to the panel in device pixels (devicePixelRatio 1 here), not to a fixed 1024
-    assert proxy.shape[1] <= key["width"] < 607 and abs(key["width"] - panel.size["width"]) <= 32, key
+    widest = max(c.size["width"] for c in driver.find_elements(By.CSS_SELECTOR, "#views canvas"))
+    # the proxy is sized to the largest view in device pixels (devicePixelRatio 1 here), not to a fixed 1024
+    assert proxy.shape[1] <= key["width"] < 607 and abs(key["width"] - widest) <= 32, (key, widest)
     lights(driver, "D65", 3400)
     cases = [(m, REC709, "native", None, e) for m, e in zip(MATRIX_METHODS, [0, -1.5, 2.3] * 4, strict=False)]
     cases += [
@@ -694,8 +694,8 @@ def test_proxy_follows_the_device_pixel_ratio(driver, server):
     try:
         load(driver, server)
         _, key = page_proxy(driver, server)
-        width = driver.find_element(By.ID, "panel-0").size["width"]
-        assert abs(key["width"] - 2 * width) <= 32, (key, width)
+        height = max(c.size["height"] for c in driver.find_elements(By.CSS_SELECTOR, "#views canvas"))
+        assert abs(key["height"] - 2 * height) <= 32, (key, height)
     finally:
         viewport(driver, 1280, 800)
     assert console(driver) == []

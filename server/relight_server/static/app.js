@@ -210,15 +210,15 @@ async function grid(path, params, label, signal) {
   return { grid: parseGrid(answer.data), headers: answer.headers };
 }
 
-// The panels' box in device pixels: what the proxy is fetched at (not more: the GPU draws at that size).
+// The largest view's box in device pixels (its CSS size × devicePixelRatio): what the proxy is fetched at,
+// not more; each view draws at its own size.
 function panelBox() {
   const forced = new URLSearchParams(location.search).get("proxy"); // WxH: the benchmark's 2 MP proxy
   if (forced && /^\d+x\d+$/.test(forced)) return forced.split("x").map(Number);
-  const canvas = $("panel-0");
   const dpr = window.devicePixelRatio || 1;
-  const rect = canvas.getBoundingClientRect();
+  const rects = [...document.querySelectorAll("#views canvas")].map((c) => c.getBoundingClientRect());
   const round = (v) => Math.max(64, Math.ceil((v * dpr) / 32) * 32); // small resizes keep the proxy
-  return [round(rect.width), round(rect.height)];
+  return [round(Math.max(...rects.map((r) => r.width))), round(Math.max(...rects.map((r) => r.height)))];
 }
 
 function proxyParams() {
@@ -337,8 +337,10 @@ function deviceBox(canvas) {
   return [Math.max(1, Math.round(rect.width * dpr)), Math.max(1, Math.round(rect.height * dpr))];
 }
 
+// A canvas's drawing size: the proxy's own when it is at most 10 % over the canvas's box (the proxy is
+// fetched at the largest view's box, rounded up: no resampling there), else fitted to the box.
 function size(canvas, grid) {
-  const [w, h] = fitted(grid, deviceBox(canvas));
+  const [w, h] = fitted(grid, deviceBox(canvas).map((v) => v * 1.1));
   if (canvas.width !== w || canvas.height !== h) {
     canvas.width = w;
     canvas.height = h;
