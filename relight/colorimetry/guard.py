@@ -226,8 +226,9 @@ def same_light(source, target) -> bool:
     )
 
 
-def check_lights(source, target, space, method: str, *, cmfs: str = "CIE 1931 2 Degree Standard Observer",
-                 method_check=None) -> tuple[str, ...]:  # fmt: skip
+def check_lights(
+    source, target, space, *, cmfs: str = "CIE 1931 2 Degree Standard Observer", method_check=None
+) -> tuple[str, ...]:
     """Warnings for a pair of resolved lights, or an :class:`UnstableRelight`: each light checked
     (:func:`check_light`), then, unless they are the same light, ``method_check(source, target)`` (the
     method's own cheap test, e.g. classical's divisor or a CAT's cones; it returns warnings or raises)."""
@@ -356,7 +357,7 @@ def _short(v) -> str:
 
 def grey_gain(plan, source, target, space) -> float:
     """How much a plan amplifies a neutral pixel beyond the lights' own scale:
-    ``max_c |relight(1, 1, 1)_c| · max_c |old_c| / max_c |new_c|`` (1 for a light to itself, about 1-5
+    ``max_c |relight(1, 1, 1)_c| · max_c |old_c| / max_c |new_c|`` (1 for a light to itself, a few
     between ordinary lights; the lights' largest components, not their luminances, set the scale, so that a
     saturated light of low luminance, such as a blue primary, is not taken for a dim one). NaN for light
     maps (a per-pixel plan of maps is regularised pixel by pixel)."""
