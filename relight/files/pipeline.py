@@ -35,7 +35,6 @@ __all__ = [
     "probe",
     "recipe_for",
     "relight_file",
-    "whole_half_frame",
 ]
 
 
@@ -433,24 +432,19 @@ def _relight_luminance_chroma(task: Task, planner: Planner, **options) -> Recipe
 def _relight_file(
     task: Task, planner: Planner, *, overwrite: bool = False, make_folders: bool = False, on_written=None, extra=None
 ) -> Recipe:
-    """Read ``task.source``, relight the colour layers of every part, write ``task.output`` atomically.
+    """Read ``task.source``, relight the colour layers of every part, write ``task.output`` atomically, through
+    the back-end the file needs (:mod:`relight.files.backends`): the OpenEXR bindings for deep parts and exact
+    32-bit integers, streamed bands for a single-part scanline EXR relit by one matrix, else the whole image.
 
     Returns the recipe of the first relit part (what the manifest's parameter digest is made from), with
-    ``notes`` saying what the output lost when ``--allow-loss`` let it.
-
-    A single-part scanline EXR relit by one matrix into an EXR is streamed band by band
-    (:func:`relight.files.stream.stream_image`); anything else is read whole, relit part by part, converted for the
-    output's format (:func:`relight.files.outputs.convert`: refused when it would lose data unless allowed) and
-    written back. Each part is relit in its own colour space. ``on_written(tmp)`` is called with the
-    finished file while it is synced (:func:`relight.files.commit.commit`; the manifest's output checksum).
+    ``notes`` saying what the output lost when ``--allow-loss`` let it. Each part is relit in its own colour
+    space. ``on_written(tmp)`` is called with the finished file while it is synced
+    (:func:`relight.files.commit.commit`; the manifest's output checksum).
     """
-    from relight.files import exr
-    from relight.files.io import output_format, read_header, read_image, write_image
-    from relight.files.metadata import channel_formats
-    from relight.files.outputs import Overflow, convert, verdict
-    from relight.files.stream import stream_image, streamable
+    from relight.files import backends, exr
+    from relight.files.io import output_format, read_header
+    from relight.files.stream import streamable
 
-    allow = getattr(planner.settings, "allow_loss", ())
     output = _checked_output(task, overwrite)
     format_name, specs = read_header(task.source)
     out_format = output_format(task.output)  # a WriteError naming the extension, once the input is readable
@@ -459,6 +453,8 @@ def _relight_file(
         Path(task.output).parent.mkdir(parents=True, exist_ok=True)
     elif not output.parent.is_dir():
         raise WriteError(f"{task.output}: cannot write: no such folder {output.parent}")
+    write = backends.Write(task, output, overwrite, getattr(planner.settings, "allow_loss", ()), extra or {},
+                           on_written)  # fmt: skip
     if exr.handles(format_name, specs) and out_format == format_name:  # deep, or exact 32-bit integers
         work = []  # per part: (recipe, the channel triples it relights), or None for a part copied as it is
         for spec, layers in zip(specs, decided, strict=True):
@@ -467,113 +463,13 @@ def _relight_file(
                 space, reason = planner.space_of(spec, format_name, task.source)
                 groups = (planner.recipe(space, reason, (spec.height, spec.width), task.source), groups)
             work.append(groups or None)
-        first = next(job[0] for job in work if job)
-        tags = [job[0].interop if job else None for job in work]
-        note = exr.relight_file(
-            task.source,
-            output,
-            specs,
-            work,
-            overwrite=overwrite,
-            tags=tags,
-            attributes={**first.attributes, **(extra or {})},
-            allow=allow,
-            on_written=on_written,
-        )
-        return dataclasses.replace(first, notes=(note,)) if note else first
+        return backends.through_bindings(write, specs, work)
     if streamable(format_name, specs) and out_format == format_name:
         space, reason = planner.space_of(specs[0], format_name, task.source)
         recipe = planner.recipe(space, reason, (specs[0].height, specs[0].width), task.source)
         if recipe.matrix is not None:
-            groups = [layer.channels for layer in decided[0] if layer.relit]
-            if whole_half_frame(specs[0], groups, recipe):  # the OpenEXR bindings, in half: less CPU
-                note = exr.relight_file(task.source, output, specs, [(recipe, groups)], overwrite=overwrite,
-                                        tags=[recipe.interop], attributes=recipe.attributes, allow=allow,
-                                        on_written=on_written)  # fmt: skip
-                return dataclasses.replace(recipe, notes=(note,)) if note else recipe
-            formats = channel_formats(specs[0])
-            watch = Overflow() if any(formats[i] == "half" for idx in groups for i in idx) else None
-            notes = []
-            in_half = set(formats) == {"half"}  # bands read as half, relit in half (one rounding, as above)
-
-            def relight_band(band):
-                for idx in groups:
-                    if in_half:
-                        _relight_half_band(band, idx, recipe, watch)
-                    else:
-                        recipe.apply(band, idx, watch)
-
-            def before_commit():  # the whole file is counted: refused now, nothing is left behind
-                notes.append(verdict(watch.losses() if watch else [], allow, task.output))
-
-            stream_image(  # the link's target: stream_image writes to the path it is given
-                task.source,
-                output,
-                relight_band,
-                overwrite=overwrite,
-                pixel_type="half" if in_half else "float",
-                color_interop_id=recipe.interop,
-                attributes={**recipe.attributes, **(extra or {})},
-                finish=before_commit,
-                on_written=on_written,
-            )
-            return dataclasses.replace(recipe, notes=tuple(notes)) if notes[0] else recipe
-    image = read_image(task.source, require_colour=False)
-    first, tags, spaces = None, [], []
-    for part in image.parts:
-        groups = [layer.channels for layer in layers_of(part.spec, planner.settings) if layer.relit]
-        if not groups:  # data only: copied as it is, its colour metadata (colorInteropID "data") kept
-            tags.append(None)
-            spaces.append(None)
-            continue
-        space, reason = planner.space_of(part.spec, image.format_name, task.source)
-        recipe = planner.recipe(space, reason, part.pixels.shape[:2], task.source)
-        first = first or recipe
-        for idx in groups:
-            recipe.apply(part.pixels, idx)
-        tags.append(recipe.interop)
-        spaces.append(space)
-    done = convert(image, out_format, tags=tags, spaces=spaces, path=task.output, allow=allow, config=planner.config)
-    # write_image writes through a link itself, with the writer the link's own name asks for
-    write_image(
-        task.output,
-        done.image,
-        overwrite=overwrite,
-        color_interop_id=done.tags,
-        attributes={**first.attributes, **(extra or {})},
-        on_written=on_written,
-    )
-    return dataclasses.replace(first, notes=(done.note,)) if done.note else first
-
-
-def whole_half_frame(spec, groups, recipe) -> bool:
-    """Whether a streamable EXR part goes whole through the OpenEXR bindings (:func:`relight.files.exr.relight_file`)
-    rather than band by band through OpenImageIO: its relit channels are half and one matrix relights them,
-    and either it is uncompressed or this process gives a frame one thread.
-
-    Measured (docs/benchmarks.md, "Where a frame's CPU goes"): the bindings read and write a 4K half frame
-    with a third to a half of OpenImageIO's CPU time, uncompressed 3 to 5x faster, but their ZIP and PIZ
-    codecs run on one thread, where OpenImageIO's use every thread it has; so with threads to spare a
-    compressed frame streams. The bindings hold the frame whole, in half: half a float32 frame."""
-    import OpenImageIO as oiio
-
-    from relight.files.metadata import channel_formats
-
-    formats = channel_formats(spec)
-    if recipe.matrix is None or not recipe.any_shape or any(formats[i] != "half" for idx in groups for i in idx):
-        return False
-    one_thread = oiio.get_int_attribute("exr_threads") == 1
-    return one_thread or str(spec.getattribute("compression") or "none") == "none"
-
-
-def _relight_half_band(band, idx, recipe, watch) -> None:
-    """One streamed band's colour channels, read as half, relit in half (:mod:`relight.maths.half_product`)."""
-    from relight.maths.half_product import relight_half_channels
-
-    over = relight_half_channels(*(band[..., i] for i in idx), recipe.matrix)
-    if watch is not None:
-        watch.pixels += over
-        watch.total += band.shape[0] * band.shape[1]
+            return backends.streamed(write, specs, recipe, [layer.channels for layer in decided[0] if layer.relit])
+    return backends.whole(write, planner, out_format, lambda spec: layers_of(spec, planner.settings))
 
 
 def recipe_for(path, planner: Planner) -> Recipe | None:
