@@ -494,7 +494,7 @@ def test_multipart_into_single_image_format_is_refused(tmp_path, rng):
 
 
 def one_line_error_naming(path: Path, match: str) -> None:
-    with pytest.raises(rio.ImageError, match=match) as info:
+    with pytest.raises(rio.InputError, match=match) as info:
         rio.read_image(path)
     message = str(info.value)
     assert str(path) in message and "\n" not in message
@@ -548,10 +548,10 @@ def test_deep_image(tmp_path):
 def test_error_types_are_the_shared_ones():
     from relight import errors
 
-    assert rio.ImageError is errors.InputError  # one class, two names
-    assert issubclass(rio.UnsupportedInput, rio.ImageError) and not issubclass(rio.WriteError, rio.ImageError)
+    assert rio.InputError is errors.InputError  # one class, two names
+    assert issubclass(rio.UnsupportedInput, rio.InputError) and not issubclass(rio.WriteError, rio.InputError)
     assert rio.OutputExists is errors.OutputExists and rio.OutputExists.exit_code == 2
-    assert rio.ImageError.exit_code == rio.WriteError.exit_code == 1
+    assert rio.InputError.exit_code == rio.WriteError.exit_code == 1
 
 
 def test_a_message_that_is_not_utf8_is_an_image_error_naming_the_file(tmp_path):
@@ -564,7 +564,7 @@ def test_a_message_that_is_not_utf8_is_an_image_error_naming_the_file(tmp_path):
     bad = tmp_path / "bad type.exr"
     bad.write_bytes(data.replace(b"chlist", b"\xff\xfelist"))
     for read in (rio.read_header, rio.read_image):
-        with pytest.raises(rio.ImageError, match="not an image") as info:
+        with pytest.raises(rio.InputError, match="not an image") as info:
             read(bad)
         message = str(info.value)
         assert message.startswith(f"{bad}: ") and "\n" not in message and "\ufffd" in message
@@ -577,7 +577,7 @@ def test_text_that_is_not_utf8_in_a_header_is_an_image_error():
         def channelnames(self):
             return b"R\xff".decode()
 
-    with pytest.raises(rio.ImageError, match=r"^x\.exr: damaged header: text that is not UTF-8"):
+    with pytest.raises(rio.InputError, match=r"^x\.exr: damaged header: text that is not UTF-8"):
         rio._checked_spec(Damaged(), Path("x.exr"))
 
 

@@ -24,8 +24,8 @@ Writes are atomic (:mod:`relight.files.commit`: a temporary file in the target f
 symbolic link is written through). OpenImageIO's messages name the output, never the hidden temporary
 file. A single-part scanline EXR is relit band by band by :mod:`relight.files.stream`.
 
-Errors are typed (:mod:`relight.errors`) and name the file: :class:`ImageError` (the same class as
-:class:`~relight.errors.InputError`) for a file that cannot be read, :class:`~relight.errors.UnsupportedInput`
+Errors are typed (:mod:`relight.errors`) and name the file: :class:`~relight.errors.InputError` for a file
+that cannot be read, :class:`~relight.errors.UnsupportedInput`
 for one that can but is not relit (deep data, no colour channels), :class:`~relight.errors.WriteError`
 for a failed write (with the system's reason, e.g. "No space left on device") and
 :class:`~relight.errors.OutputExists` for an output that is there already. OpenImageIO's messages and
@@ -51,7 +51,6 @@ from relight.files.metadata import colour_channel_groups, detected_space
 
 __all__ = [
     "Image",
-    "ImageError",
     "InputError",
     "OutputExists",
     "Part",
@@ -71,7 +70,6 @@ __all__ = [
 
 _EXACT_INT_LIMIT = 2**24  # largest integer a float32 round trip keeps exact
 
-ImageError = InputError  # the name relight.files.io has always had for an unreadable file
 # Text attributes relight reads from a header; bytes in them that are not UTF-8 make the file unreadable.
 _TEXT_ATTRIBUTES = ("colorInteropID", "oiio:ColorSpace")
 # Read alpha as the file stores it (PNG, unassociated TIFF: straight), and write it back so; OpenImageIO
@@ -177,12 +175,12 @@ def _read_part(inp: oiio.ImageInput, path: Path, subimage: int, miplevel: int) -
     pixels = inp.read_image(subimage, miplevel, 0, n, read_as)
     if pixels is None:
         damaged = "damaged or truncated EXR: " if inp.format_name() == "openexr" else ""
-        raise ImageError(f"{path}: {damaged}cannot read pixels of subimage {subimage}: {_oiio_error(inp)}")
+        raise InputError(f"{path}: {damaged}cannot read pixels of subimage {subimage}: {_oiio_error(inp)}")
     if len(ints) != n:
         for i in ints:  # see the module docstring: exact only up to 2**24 beside float channels
             native = inp.read_image(subimage, miplevel, i, i + 1, formats[i])
             if native is None:
-                raise ImageError(f"{path}: cannot read channel {spec.channelnames[i]!r}: {_oiio_error(inp)}")
+                raise InputError(f"{path}: cannot read channel {spec.channelnames[i]!r}: {_oiio_error(inp)}")
             if np.abs(native.astype(np.int64)).max(initial=0) > _EXACT_INT_LIMIT:
                 raise UnsupportedInput(
                     f"{path}: 32-bit integer channel {spec.channelnames[i]!r} holds values above 2**24 "
@@ -192,9 +190,9 @@ def _read_part(inp: oiio.ImageInput, path: Path, subimage: int, miplevel: int) -
 
 
 def _open(path: Path) -> oiio.ImageInput:
-    """An open ImageInput, or an ImageError that names the file."""
+    """An open ImageInput, or an InputError that names the file."""
     if not path.is_file():
-        raise ImageError(f"{path}: no such file")
+        raise InputError(f"{path}: no such file")
     config = oiio.ImageSpec()
     for name, value in _READ_HINTS.items():
         config.attribute(name, value)
@@ -206,9 +204,9 @@ def _open(path: Path) -> oiio.ImageInput:
             why = _exr_header_error(path)
             if why is None:  # a valid header OpenImageIO does not take (sub-sampled channels, ...)
                 reason = message.split(". Is it a file format")[0].replace("OpenImageIO could not find", "no")
-                raise ImageError(f"{path}: an EXR OpenImageIO cannot read ({reason})")
-            raise ImageError(f"{path}: damaged or truncated EXR: {why}")
-        raise ImageError(f"{path}: not an image OpenImageIO can read ({message})")
+                raise InputError(f"{path}: an EXR OpenImageIO cannot read ({reason})")
+            raise InputError(f"{path}: damaged or truncated EXR: {why}")
+        raise InputError(f"{path}: not an image OpenImageIO can read ({message})")
     return inp
 
 
@@ -255,7 +253,7 @@ def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> Image
 
     Raises
     ------
-    ImageError
+    InputError
         Missing file, not an image, truncated or corrupt data.
     UnsupportedInput
         Deep data, no colour channels, 32-bit integers OpenImageIO cannot write back.
@@ -275,7 +273,7 @@ def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> Image
     finally:
         inp.close()
     if not image.parts:
-        raise ImageError(f"{path}: no image in the file ({_oiio_error(inp)})")
+        raise InputError(f"{path}: no image in the file ({_oiio_error(inp)})")
     if require_colour and not any(colour_channel_groups(p.spec) for p in image.parts):
         from relight.files.metadata import integer_colour_channels
 
@@ -442,7 +440,7 @@ def write_image(
 def read_header(path: str | os.PathLike) -> tuple[str, list]:
     """The format name and the spec of every subimage and MIP level, without reading pixels.
 
-    Raises :class:`ImageError` (naming the file) for a file that cannot be opened, or whose header holds
+    Raises :class:`InputError` (naming the file) for a file that cannot be opened, or whose header holds
     channel names or colour attributes that are not text.
     """
     path = Path(path)
@@ -457,7 +455,7 @@ def read_header(path: str | os.PathLike) -> tuple[str, list]:
                     miplevel += 1
                 subimage += 1
             if not specs:
-                raise ImageError(f"{path}: no image in the file ({_oiio_error(inp)})")
+                raise InputError(f"{path}: no image in the file ({_oiio_error(inp)})")
             return inp.format_name(), specs
     finally:
         inp.close()
@@ -490,7 +488,7 @@ def read_layout(path: str | os.PathLike) -> tuple[str, list[Subimage]]:
                     levels.append((inp.spec().width, inp.spec().height))
                 subimages.append(Subimage(index, spec, levels))
             if not subimages:
-                raise ImageError(f"{path}: no image in the file ({_oiio_error(inp)})")
+                raise InputError(f"{path}: no image in the file ({_oiio_error(inp)})")
             return inp.format_name(), subimages
     finally:
         inp.close()

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from relight.errors import WriteError
+from relight.errors import InputError, WriteError
 from relight.files.commit import commit, exists_error
-from relight.files.io import ImageError, Part, _checked_spec, _decoding, _oiio_error, _open, _output_spec, _writer
+from relight.files.io import Part, _checked_spec, _decoding, _oiio_error, _open, _output_spec, _writer
 from relight.files.metadata import channel_formats
 
 __all__ = ["STREAM_ROWS", "stream_image", "streamable"]
@@ -119,7 +119,7 @@ def _stream_bands(inp, out, spec, rows: int, band_fn, src: Path, path: Path, pix
             band = inp.read_scanlines(0, 0, y, end, 0, 0, spec.nchannels, pixel_type)
             if band is None:
                 why = _oiio_error(inp)
-                raise ImageError(f"{src}: damaged or truncated EXR: cannot read scanlines {y}-{end}: {why}")
+                raise InputError(f"{src}: damaged or truncated EXR: cannot read scanlines {y}-{end}: {why}")
             band = band.reshape(end - y, spec.width, spec.nchannels)
             band_fn(band)
             if pending is not None:
