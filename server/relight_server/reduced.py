@@ -65,7 +65,7 @@ def read_layer(path: str, part: int, channels_of, long_edge: int, check=None) ->
 
     inp = oiio.ImageInput.open(path)
     if inp is None:
-        raise InputError(f"cannot read the image: {oiio.geterror() or 'unknown error'}")
+        raise InputError(f"{path}: cannot read the image: {oiio.geterror() or 'unknown error'}")
     try:
         if not inp.seek_subimage(part, 0):
             parts = 0
@@ -91,7 +91,7 @@ def read_layer(path: str, part: int, channels_of, long_edge: int, check=None) ->
             else:
                 pixels = inp.read_scanlines(part, level, y, end, spec.z, 0, spec.nchannels, oiio.FLOAT)
             if pixels is None:
-                raise InputError(f"cannot decode rows {y}-{end}: {inp.geterror() or oiio.geterror()}")
+                raise InputError(f"{path}: cannot decode rows {y}-{end}: {inp.geterror() or oiio.geterror()}")
             band = np.asarray(pixels, dtype=np.float32).reshape(end - y, spec.width, spec.nchannels)[..., idx]
             bands.append(_box(np.ascontiguousarray(band), factor))
         return Layer(np.ascontiguousarray(np.concatenate(bands), dtype=np.float32), full, level, factor)
