@@ -1,9 +1,10 @@
 """The FastAPI app of the relight service: see docs/server.md for the endpoints, limits and errors.
 
-``create_app(limits, api_key)`` builds it. Each endpoint is a thin translation: its query parameters
-become one :class:`relight.request.RelightRequest`, checked by :meth:`~relight.request.RelightRequest.checked`
-(``files=False``: a request never names a file the server would open); the image work runs in the
-worker processes (:mod:`relight_server.workers`, :mod:`relight_server.jobs`). Every error is a problem
+``create_app(limits, api_key)`` builds it. Each endpoint is a thin translation: its query parameters (declared
+once, from the request's fields: :mod:`relight_server.query`) become one :class:`relight.request.RelightRequest`,
+checked by :meth:`~relight.request.RelightRequest.checked` (``files=False``: a request never names a file the
+server would open); who may ask is checked once, before routing (:mod:`relight_server.access`); the image
+work runs in the worker processes (:mod:`relight_server.workers`, :mod:`relight_server.jobs`). Every error is a problem
 document whose type is the error's type (:mod:`relight_server.problems`).
 """
 
@@ -93,6 +94,7 @@ RELIGHT_ERRORS = (
     "unsupported-image",
     "lossy-output",
     "write-failed",
+    "too-many-requests",
     "overloaded",
     "timeout",
     "service-fault",
@@ -102,6 +104,7 @@ EXPORT_ERRORS = (
     "unknown-name",
     "unauthorized",
     "not-exportable",
+    "too-many-requests",
     "overloaded",
     "timeout",
     "service-fault",
