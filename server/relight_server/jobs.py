@@ -88,6 +88,8 @@ def cancel_point() -> None:
     """:class:`JobCancelled` if the server asked this job to stop; a no-op outside a slot."""
     if _SLOT is not None and _CANCEL is not None and _CANCEL[_SLOT]:
         raise JobCancelled("the client went away; the job stopped")
+
+
 _OIIO_LIMITS = ("limits:resolution", "limits:channels", "limits:imagesize_MB")
 
 
