@@ -37,7 +37,17 @@ from .head import HeadAsGet
 from .limits import Limits
 from .metrics import CONTENT_TYPE as METRICS_TYPE
 from .metrics import Metrics, MetricsMiddleware
-from .problems import CLOSE_CONNECTION, PROBLEM_TYPE, SCHEMA, Problem, from_error, http_wording, openapi_responses
+from .problems import (
+    BUSY_ERRORS,
+    CLOSE_CONNECTION,
+    PROBLEM_TYPE,
+    SCHEMA,
+    UPLOAD_ERRORS,
+    Problem,
+    from_error,
+    http_wording,
+    openapi_responses,
+)
 from .query import RequestQuery, defaults, relight_query
 from .uploads import FORMATS, IMAGE_TYPES, Upload, receive_image
 from .workers import Workers
@@ -80,36 +90,8 @@ def _service(request: Request) -> Service:
 
 # --- endpoints --------------------------------------------------------------------------------------
 
-RELIGHT_ERRORS = (
-    "bad-parameter",
-    "unknown-name",
-    "empty-body",
-    "bad-multipart",
-    "incomplete-body",
-    "unauthorized",
-    "request-timeout",
-    "too-large",
-    "unsupported-format",
-    "unreadable-image",
-    "unsupported-image",
-    "lossy-output",
-    "write-failed",
-    "light-not-measured",
-    "too-many-requests",
-    "overloaded",
-    "timeout",
-    "service-fault",
-)
-EXPORT_ERRORS = (
-    "bad-parameter",
-    "unknown-name",
-    "unauthorized",
-    "not-exportable",
-    "too-many-requests",
-    "overloaded",
-    "timeout",
-    "service-fault",
-)
+RELIGHT_ERRORS = (*UPLOAD_ERRORS, "lossy-output", "write-failed", "light-not-measured", *BUSY_ERRORS)
+EXPORT_ERRORS = ("bad-parameter", "unknown-name", "unauthorized", "not-exportable", *BUSY_ERRORS)
 
 _IMAGE_BODY = {
     "required": True,

@@ -25,7 +25,7 @@ from fastapi import APIRouter, FastAPI, Query, Request
 from relight.errors import UsageError
 
 from . import light_jobs
-from .problems import openapi_responses
+from .problems import BUSY_ERRORS, UPLOAD_ERRORS, openapi_responses
 from .uploads import Upload, receive_image
 
 How = Annotated[
@@ -34,23 +34,7 @@ How = Annotated[
 #: The old light a plate request is checked with until the worker has measured the real one.
 PLACEHOLDER = "1,1,1"
 
-LIGHT_ERRORS = (
-    "bad-parameter",
-    "unknown-name",
-    "empty-body",
-    "bad-multipart",
-    "incomplete-body",
-    "unauthorized",
-    "request-timeout",
-    "too-large",
-    "unsupported-format",
-    "unreadable-image",
-    "unsupported-image",
-    "light-not-measured",
-    "overloaded",
-    "timeout",
-    "service-fault",
-)
+LIGHT_ERRORS = (*UPLOAD_ERRORS, "light-not-measured", *BUSY_ERRORS)
 
 router = APIRouter()
 

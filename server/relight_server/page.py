@@ -39,7 +39,7 @@ from starlette.background import BackgroundTask
 from relight.request import RelightRequest
 
 from . import preview_jobs
-from .problems import Problem, openapi_responses
+from .problems import BUSY_ERRORS, UPLOAD_ERRORS, Problem, openapi_responses
 from .query import RequestQuery, relight_query
 from .uploads import Upload, receive_image
 
@@ -63,22 +63,7 @@ Preview = Annotated[int, Query(ge=PREVIEW_MIN, le=PREVIEW_MAX, description="long
 Exposure = Annotated[float, Query(ge=-20, le=20, allow_inf_nan=False, description="stops, before the display")]
 View = Annotated[str, Query(max_length=200, description="`srgb` (clip, sRGB encoding) or a view of /v1/page")]
 
-IMAGE_ERRORS = (
-    "bad-parameter",
-    "unknown-name",
-    "empty-body",
-    "bad-multipart",
-    "incomplete-body",
-    "unauthorized",
-    "request-timeout",
-    "too-large",
-    "unsupported-format",
-    "unreadable-image",
-    "unsupported-image",
-    "overloaded",
-    "timeout",
-    "service-fault",
-)
+IMAGE_ERRORS = (*UPLOAD_ERRORS, *BUSY_ERRORS)
 _IMAGE_BODY = {
     "required": True,
     "description": "The image as the raw body (its format chosen by its magic bytes), or a multipart part `file`.",

@@ -130,6 +130,25 @@ SCHEMA = {
 }
 
 
+#: What every endpoint that takes an uploaded image may answer before its own work.
+UPLOAD_ERRORS = (
+    "bad-parameter",
+    "unknown-name",
+    "empty-body",
+    "bad-multipart",
+    "incomplete-body",
+    "unauthorized",
+    "request-timeout",
+    "too-large",
+    "unsupported-format",
+    "unreadable-image",
+    "unsupported-image",
+)
+#: What every endpoint that runs a job in the workers may answer: past the client's share, the service's, or
+#: the time limit.
+BUSY_ERRORS = ("too-many-requests", "overloaded", "timeout", "service-fault")
+
+
 def openapi_responses(*kinds: str) -> dict:
     """The ``responses=`` of a route: one entry per status, listing the problem types it may carry."""
     by_status: dict[int, list[str]] = {}
