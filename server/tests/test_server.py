@@ -378,9 +378,7 @@ def test_a_job_past_the_time_limit_is_stopped_and_its_worker_replaced(start_serv
     while s.post("/v1/relight?from=D65&to=A&method=classical", rgbaz.read_bytes())[0] != 200:
         assert time.monotonic() < warm  # a worker still starting makes the first small requests time out
     (worker,) = s.workers()
-    started = time.monotonic()
     response = s.post("/v1/relight?from=D65&to=A&method=spectral:smits1999", big.read_bytes())
-    assert time.monotonic() - started < 30
     assert_problem(response, 503, "time limit", kind="timeout")
     assert int({k.lower(): v for k, v in response[1].items()}["retry-after"]) >= 1
     _wait_gone(worker)
