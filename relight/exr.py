@@ -136,7 +136,7 @@ def _relight_flat(channels: dict, names: list[str], recipe, where: str, watch=No
 def _relight_half(arrays: list, recipe, watch=None) -> bool:
     """Half colour planes relit by one matrix in their own type, in place, in one pass
     (:mod:`relight.maths.half_product`: no float32 copy, one rounding); False for anything else."""
-    if recipe.matrix is None or not recipe.any_shape or any(a.dtype != np.float16 for a in arrays):
+    if getattr(recipe, "matrix", None) is None or not recipe.any_shape or any(a.dtype != np.float16 for a in arrays):
         return False
     from relight.maths.half_product import relight_half_channels
 
