@@ -165,9 +165,11 @@ def compose(frame: dict, rep, radiance: float) -> np.ndarray:
     representation's: G and the materials are the same for all): G · radiance · (R_m e) @ W per pixel,
     plus the light's own colour where it is seen, as the fragment program computes it. No draw, no shadow
     ray: what the adaptive model's image costs once the chooser has a G-buffer."""
-    from .chooser import material_colours
-
-    colours = np.vstack([material_colours(rep), np.zeros((1, 3))])  # row -1: nothing drawn
+    if rep.diagonal:  # (R_m e) @ W per material, as chooser.material_colours
+        per_material = (rep.diagonals * rep.emit) @ rep.to_rgb
+    else:
+        per_material = np.einsum("mij,j->mi", rep.reflect, rep.emit) @ rep.to_rgb
+    colours = np.vstack([per_material, np.zeros((1, 3))])  # row -1: nothing drawn
     rgb = (frame["g"][..., None] * radiance) * colours[frame["material"]]
     emitted = radiance * (rep.emit @ rep.to_rgb)
     rgb += (frame["emission"] > 0)[..., None] * emitted
