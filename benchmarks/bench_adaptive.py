@@ -35,8 +35,8 @@ def best(fn, repeats: int) -> tuple[float, object]:
 
 
 def radiosity(repeats: int, tolerance: float, K) -> list[tuple]:
+    from relight.scenes import chooser
     from relight.scenes.radiosity import study
-    from relight.scenes.render import chooser
     from relight.scenes.render import representations as reps
 
     rows = []
@@ -63,7 +63,8 @@ def radiosity(repeats: int, tolerance: float, K) -> list[tuple]:
 
 
 def direct_rows(repeats: int, tolerance: float, K) -> list[tuple]:
-    from relight.scenes.render import chooser, direct, scene
+    from relight.scenes import chooser
+    from relight.scenes.render import direct, scene
     from relight.scenes.render import representations as reps
 
     rows = []
