@@ -204,9 +204,9 @@ def _open(path: Path) -> oiio.ImageInput:
         message = _oiio_error()
         if _is_exr(path):  # OpenImageIO tried every reader: say what the file is and what is wrong with it
             why = _exr_header_error(path)
-            if why is None:  # a valid header OpenImageIO does not take (sub-sampled channels, ...)
-                reason = message.split(". Is it a file format")[0].replace("OpenImageIO could not find", "no")
-                raise ImageError(f"{path}: an EXR OpenImageIO cannot read ({reason})")
+            if why is None and _subsampled(path):  # a valid header OpenImageIO does not take
+                raise ImageError(f"{path}: an EXR with sub-sampled channels, which OpenImageIO cannot read")
+            why = why or "OpenImageIO refuses its header (the OpenEXR library reads it)"
             raise ImageError(f"{path}: damaged or truncated EXR: {why}")
         raise ImageError(f"{path}: not an image OpenImageIO can read ({message})")
     return inp
@@ -223,14 +223,31 @@ def _is_exr(path: Path) -> bool:
         return False
 
 
+def _subsampled(path: Path) -> bool:
+    """Whether an EXR has a channel sampled every 2 (or more) pixels (luminance/chroma files)."""
+    import OpenEXR
+
+    from relight.files.luminance_chroma import quiet_library
+
+    try:
+        with quiet_library():
+            parts = OpenEXR.File(str(path), header_only=True).parts
+        return any(c.xSampling > 1 or c.ySampling > 1 for part in parts for c in part.header["channels"])
+    except Exception:  # the bindings' errors: the caller says the file is damaged
+        return False
+
+
 def _exr_header_error(path: Path) -> str | None:
     """Why the OpenEXR library cannot read an EXR's header, without the path it repeats; None when it can."""
     import re
 
     import OpenEXR
 
+    from relight.files.luminance_chroma import quiet_library
+
     try:
-        OpenEXR.File(str(path), header_only=True)
+        with quiet_library():
+            OpenEXR.File(str(path), header_only=True)
     except UnicodeDecodeError:
         return "the OpenEXR library cannot read its header (text in it that is not UTF-8)"
     except Exception as exc:  # the bindings' RuntimeError: "Unable to open 'PATH' for read", ...

@@ -120,8 +120,9 @@ def test_info_fails_on_each_damaged_file_in_one_line(named_exr):
         name = Path(path).name
         assert "Traceback" not in err and "UnicodeDecodeError" not in err, (path, err)
         if code == 0:  # `relight info` reads headers only: a readable header is described, damaged pixels or not
-            assert header_opens, path
-            readable.append(name)
+            by_bindings = "(read by the OpenEXR bindings)" in out  # a header OpenImageIO refuses, the library reads
+            assert header_opens or (by_bindings and ("not relit: " in out or "luminance/chroma" in out)), path
+            readable.append(name) if header_opens else None
             assert out.startswith(f"{path}: ") and err == "", (path, out, err)
             continue
         lines = err.splitlines()

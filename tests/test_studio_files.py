@@ -355,7 +355,9 @@ def test_damaged_exr_says_so(tmp_path, capsys):
     for src in [*damaged, truncated]:
         code, _, err = run("apply", src, "-o", tmp_path / "o.exr", "--from", FROM, "--to", TO, capsys=capsys)
         assert code == 1 and len(err) == 1, err
-        assert "damaged or truncated EXR" in err[0] and "doesn't know about" not in err[0], err[0]
+        said = "damaged or truncated EXR" in err[0] or "EXR with sub-sampled channels" in err[0]  # both: OIIO's no
+        assert said and "doesn't know about" not in err[0], err[0]
+    assert "damaged or truncated EXR" in err[0]  # the truncated copy of a sample
 
 
 def test_jpeg_of_opaque_alpha_loses_no_alpha(tmp_path, capsys):

@@ -191,10 +191,11 @@ def _info_from_bindings(path, why) -> bool:
     OpenImageIO refuses; False when the bindings cannot read its header either."""
     import OpenEXR
 
-    from ..files.luminance_chroma import is_luminance_chroma
+    from ..files.luminance_chroma import is_luminance_chroma, quiet_library
 
     try:
-        parts = OpenEXR.File(str(path), separate_channels=True, header_only=True).parts
+        with quiet_library():
+            parts = OpenEXR.File(str(path), separate_channels=True, header_only=True).parts
     except Exception:  # the bindings' errors: a damaged header; the caller's error says so
         return False
     yc = is_luminance_chroma(path)

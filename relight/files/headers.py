@@ -184,8 +184,11 @@ def _headers(path):
     """Each part's header as the OpenEXR bindings read it, or None (not an EXR they read)."""
     import OpenEXR
 
+    from relight.files.luminance_chroma import quiet_library
+
     try:
-        return [dict(part.header) for part in OpenEXR.File(str(path), header_only=True).parts]
+        with quiet_library():
+            return [dict(part.header) for part in OpenEXR.File(str(path), header_only=True).parts]
     except Exception:  # the bindings' errors (RuntimeError, ...): OpenImageIO read it; nothing to restore
         return None
 

@@ -13,11 +13,14 @@ the OpenEXR bindings write sub-sampled channels, so a relit file cannot be writt
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["decode", "is_luminance_chroma", "rgb_copy"]
+__all__ = ["decode", "is_luminance_chroma", "quiet_library", "rgb_copy"]
 
 _REC709 = (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)
 
@@ -26,8 +29,12 @@ def _parts(path):
     import OpenEXR
 
     try:
-        return OpenEXR.File(str(path), separate_channels=True, header_only=True).parts
-    except Exception:  # the bindings' errors: not an EXR they read
+        with open(path, "rb") as f:
+            if f.read(4) != b"\x76\x2f\x31\x01":  # not an EXR: the library is not asked
+                return None
+        with quiet_library():
+            return OpenEXR.File(str(path), separate_channels=True, header_only=True).parts
+    except Exception:  # OSError, the bindings' errors: not an EXR they read
         return None
 
 
@@ -77,11 +84,49 @@ def decode(channels: dict, chromaticities=None) -> dict:
     return {"R": r.astype(np.float32), "G": g.astype(np.float32), "B": b.astype(np.float32)}
 
 
+@contextlib.contextmanager
+def quiet_library():
+    """The OpenEXR library prints a damaged file's warnings and decoder errors on standard output and error:
+    keep them off both (the error relight raises is the one line the user gets)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        for fd, copy in zip((1, 2), saved, strict=True):
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+def _read(path):
+    """The bindings' File with every channel decoded, or an :class:`~relight.errors.InputError`."""
+    import OpenEXR
+
+    from relight.errors import InputError, safe_text
+
+    try:
+        with quiet_library():
+            f = OpenEXR.File(str(path), separate_channels=True)
+    except Exception as exc:  # the bindings' RuntimeError for a damaged file
+        raise InputError(f"{path}: damaged or truncated EXR: cannot read pixels: {safe_text(exc, limit=300)}") from None
+    channels = f.parts[0].channels if f.parts else {}
+    y = channels.get("Y")
+    if y is None or getattr(y, "pixels", None) is None or np.ndim(y.pixels) != 2 or any(
+        getattr(channels.get(n), "pixels", None) is None for n in ("RY", "BY") if n in channels
+    ):
+        raise InputError(f"{path}: damaged or truncated EXR: the OpenEXR library decodes no Y, RY, BY pixels")
+    return f
+
+
 def rgb_copy(path, folder) -> Path:
     """The luminance/chroma EXR ``path`` decoded to RGB(A) half, header kept, written into ``folder``."""
     import OpenEXR
 
-    f = OpenEXR.File(str(path), separate_channels=True)
+    f = _read(path)
     part = f.parts[0]
     header = dict(part.header)
     rgb = decode(part.channels, header.get("chromaticities"))
