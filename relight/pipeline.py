@@ -388,7 +388,7 @@ def relight_file(
         raise UsageError(f"{task.output}: --compression names an EXR compression; this output is {out_format}")
     notes = []
     if out_format == "openexr":
-        _, specs = read_header(task.source)
+        specs = first_specs
         loss = verdict(compression_losses(specs, requested, out_format), getattr(planner.settings, "allow_loss", ()),
                        task.output)  # fmt: skip
         notes += [loss] if loss else []
