@@ -7,7 +7,8 @@ is decoded (:func:`relight_server.jobs.check_header`).
 
 - :func:`info_job`: what the header says (parts, channels, layers, the detected colour space).
 - :func:`proxy_job`: one part's layer, downscaled with OpenImageIO to a long edge, as a float32 EXR that
-  keeps the file's colour space: the page sends it back for every preview instead of the whole frame.
+  keeps the file's colour space: a client of /v1/preview sends it back instead of the whole frame (the
+  page itself now keeps the image on the service and draws on the GPU: gpu_data.py).
 - :func:`preview_job`: a layer downscaled, relit as ``relight apply`` would (the same planner) and
   display-encoded (exposure, then the plain sRGB encoding or one of the config's views) into a PNG.
 - :func:`delta_job`: the ΔE00 map between two previews, as the example sheet's ramp, and its statistics.
