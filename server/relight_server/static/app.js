@@ -378,9 +378,8 @@ function drawAll() {
     textures(gpu, source);
     gpu.setTexture("lut", lut?.grid || null);
     const [w, h] = size($(`panel-${i}`), state.proxy.grid);
-    gpu.draw({ relight: source.relight, image: source.image, gain, display }, w, h);
+    if (paint(gpu, { relight: source.relight, image: source.image, gain, display }, w, h)) drawn.push(gpu);
     $(`panel-${i}`).dataset.query = JSON.stringify(relightParams(panelMethod(i)));
-    drawn.push(gpu);
   }
   const wipe = panelSource($("wipe-panel").value);
   if (wipe) {
@@ -389,18 +388,20 @@ function drawAll() {
     gpu.setTexture("lut", lut?.grid || null);
     const [w, h] = size($("wipe"), state.proxy.grid);
     const split = Number($("wipe-position").value) / 100;
-    gpu.draw({ relight: wipe.relight, image: wipe.image, original: "proxy", gain, display, split }, w, h);
-    drawn.push(gpu);
+    if (paint(gpu, { relight: wipe.relight, image: wipe.image, original: "proxy", gain, display, split }, w, h)) {
+      drawn.push(gpu);
+    }
   }
   const delta = deltaFrame(gain);
   if (delta) {
     const gpu = view("delta", "delta");
     for (const s of delta.sources) textures(gpu, s);
     const [w, h] = size($("delta"), state.proxy.grid);
-    gpu.draw(delta.frame, w, h);
+    if (paint(gpu, delta.frame, w, h)) {
+      drawn.push(gpu);
+      scheduleStats();
+    }
     $("delta").dataset.query = JSON.stringify(delta.query);
-    drawn.push(gpu);
-    scheduleStats();
   }
   for (const gpu of drawn) gpu.finish();
   state.drawn += 1;
@@ -409,6 +410,17 @@ function drawAll() {
     performance.measure("relight-frame", { start, end: performance.now(), detail: { panels: drawn.length } });
     performance.clearMarks("relight-input");
   }
+}
+
+// Draw a view unless it already shows this frame (the canvas keeps its drawing): a blend drag redraws only
+// the views that show a bilinear panel. True when it drew.
+function paint(gpu, frame, width, height) {
+  const lut = frame.display === "lut" ? $("view").value : "";
+  const key = JSON.stringify([frame, width, height, state.proxy.key, lut]);
+  if (gpu.shown === key) return false;
+  gpu.draw(frame, width, height);
+  gpu.shown = key;
+  return true;
 }
 
 function deltaFrame(gain) {
