@@ -11,14 +11,25 @@
 
 import { ServiceError, apiKey, call, onActivity, setApiKey, setConcurrency } from "./api.js";
 import { applyCommand, numberText, relitName } from "./command.js";
-import { LIGHTS, buildLight, lightText, options, save, showLight } from "./controls.js";
-import { GPUView, IDENTITY, parseGrid } from "./gpu.js";
+import { LIGHTS, buildLight, options, save, showLight } from "./controls.js";
+import { GPUView, IDENTITY, canvasSize, parseGrid } from "./gpu.js";
+import { fillLayers, megabytes, showInfo } from "./info.js";
+import {
+  controlOf,
+  exportParams,
+  keyOf,
+  panelMethod,
+  panelParams,
+  planQuery,
+  proxyParams,
+  relightParams,
+} from "./params.js";
+import { installProbe } from "./probe.js";
 import { bilinearMatrix, transferProblem } from "./operators.js";
 
 const $ = (id) => document.getElementById(id);
 const DEFAULT_METHODS = ["classical", "bilinear", "cat:cat16", "auto"]; // each works with r,g,b lights
 const EXAMPLE_NAME = "MtTamWest.exr";
-const TEXTURE_SPACE = "lin_rec709"; // the proxy's space on the GPU: what the exposure and display work in
 const QUIET_MS = 120; // requests wait for the controls to rest this long: a drag asks once, at its end
 
 const state = {
@@ -133,46 +144,6 @@ function labelPanels() {
 
 // --- what is on screen, as the service's parameters ---------------------------------------------------
 
-function panelMethod(i) {
-  return $(`panel-${i}-method`).value;
-}
-
-// The relight query of one panel (as /v1/relight takes it; the CLI line is made from the same strings).
-function relightParams(method) {
-  const p = { from: lightText("from"), to: lightText("to"), space: $("space").value, method };
-  if ($("input-space").value) p.input_space = $("input-space").value;
-  if (method === "bilinear") {
-    if ($("coefficients").value) p.coefficients = $("coefficients").value;
-    const mode = $("control-mode").value;
-    if (mode === "alpha") p.alpha = ["r", "g", "b"].map((c) => numberText($(`alpha-${c}`).value)).join(",");
-    if (mode === "blend") p.blend = numberText($("blend").value);
-  }
-  return p;
-}
-
-function panelParams(which) {
-  return which === "original" ? relightParams("original") : relightParams(panelMethod(Number(which)));
-}
-
-// The plan the GPU needs for a method: on the texture's pixels (scene-linear Rec.709), and for the
-// bilinear method without α or blend (the GPU applies those).
-function planQuery(method) {
-  const p = relightParams(method);
-  delete p.alpha;
-  delete p.blend;
-  p.input_space = TEXTURE_SPACE;
-  return p;
-}
-
-function selectedLayer() {
-  const [part, layer] = ($("layer").value || "0|").split("|");
-  return { part, layer };
-}
-
-function exportParams() {
-  return relightParams(panelMethod(Number($("export-panel").value)));
-}
-
 function updateCommand() {
   const input = state.fileName || "input.exr";
   $("command").value = applyCommand(input, relitName(input), exportParams());
@@ -180,7 +151,6 @@ function updateCommand() {
 
 // --- what the page asks the service for, once per key -------------------------------------------------
 
-const keyOf = (path, params) => path + JSON.stringify(params);
 
 // `fetcher(signal)` once per key; keys not wanted any more are dropped while they wait for a place.
 // Only fetchWanted asks (state.fetching): a frame drawn during a drag uses what is already here.
@@ -210,40 +180,15 @@ async function grid(path, params, label, signal) {
   return { grid: parseGrid(answer.data), headers: answer.headers };
 }
 
-// The largest view's box in device pixels (its CSS size × devicePixelRatio): what the proxy is fetched at,
-// not more; each view draws at its own size.
-function panelBox() {
-  const forced = new URLSearchParams(location.search).get("proxy"); // WxH: the benchmark's 2 MP proxy
-  if (forced && /^\d+x\d+$/.test(forced)) return forced.split("x").map(Number);
-  const dpr = window.devicePixelRatio || 1;
-  const rects = [...document.querySelectorAll("#views canvas")].map((c) => c.getBoundingClientRect());
-  const round = (v) => Math.max(64, Math.ceil((v * dpr) / 32) * 32); // small resizes keep the proxy
-  return [round(Math.max(...rects.map((r) => r.width))), round(Math.max(...rects.map((r) => r.height)))];
-}
-
-function proxyParams() {
-  const { part, layer } = selectedLayer();
-  const [width, height] = panelBox();
-  const p = { part, layer, width, height };
-  if ($("input-space").value) p.input_space = $("input-space").value;
-  return p;
-}
-
 // --- a panel's relight, for the GPU -------------------------------------------------------------------
-
-function controlOf() {
-  const mode = $("control-mode").value;
-  if (mode === "alpha") return { control: 1, alpha: ["r", "g", "b"].map((c) => Number($(`alpha-${c}`).value)) };
-  if (mode === "blend") return { control: 2, blend: Number($("blend").value) };
-  return { control: 0 };
-}
 
 // {relight, image} of what `which` ("original" or a panel index) shows, or null while it is not known.
 function panelSource(which) {
   if (which === "original") return { relight: IDENTITY, image: "proxy" };
   const i = Number(which);
   const method = panelMethod(i);
-  const plan = need(keyOf("/v1/plan", planQuery(method)), (signal) => fetchPlan(planQuery(method), signal), state.plans);
+  const query = planQuery(method);
+  const plan = need(keyOf("/v1/plan", query), (signal) => fetchPlan(query, signal), state.plans);
   if (!plan) return null;
   if (plan.K && method === "bilinear") {
     const relight = {
@@ -263,7 +208,8 @@ function panelSource(which) {
   if (!state.image || !state.proxy) return null;
   const params = { ...proxyParams(), ...relightParams(method) };
   const path = `/v1/images/${state.image.id}/proxy`;
-  const relit = need(keyOf(path, params), (signal) => fetchImageGrid(path, params, `Relighting (${method})`, signal), state.relit, 6);
+  const fetcher = (signal) => fetchImageGrid(path, params, `Relighting (${method})`, signal);
+  const relit = need(keyOf(path, params), fetcher, state.relit, 6);
   if (!relit) return null;
   return { relight: IDENTITY, image: `relit:${keyOf(path, params)}`, grid: relit.grid, plan, served: true };
 }
@@ -326,28 +272,6 @@ function requestFrame() {
   });
 }
 
-function fitted(grid, box) {
-  const scale = Math.min(1, box[0] / grid.width, box[1] / grid.height);
-  return [Math.max(1, Math.round(grid.width * scale)), Math.max(1, Math.round(grid.height * scale))];
-}
-
-function deviceBox(canvas) {
-  const dpr = window.devicePixelRatio || 1;
-  const rect = canvas.getBoundingClientRect();
-  return [Math.max(1, Math.round(rect.width * dpr)), Math.max(1, Math.round(rect.height * dpr))];
-}
-
-// A canvas's drawing size: the proxy's own when it is at most 10 % over the canvas's box (the proxy is
-// fetched at the largest view's box, rounded up: no resampling there), else fitted to the box.
-function size(canvas, grid) {
-  const [w, h] = fitted(grid, deviceBox(canvas).map((v) => v * 1.1));
-  if (canvas.width !== w || canvas.height !== h) {
-    canvas.width = w;
-    canvas.height = h;
-  }
-  return [w, h];
-}
-
 function displayOf() {
   const name = $("view").value;
   if (name === "srgb") return "srgb";
@@ -377,7 +301,7 @@ function drawAll() {
     const gpu = view(`panel-${i}`);
     textures(gpu, source);
     gpu.setTexture("lut", lut?.grid || null);
-    const [w, h] = size($(`panel-${i}`), state.proxy.grid);
+    const [w, h] = canvasSize($(`panel-${i}`), state.proxy.grid);
     if (paint(gpu, { relight: source.relight, image: source.image, gain, display }, w, h)) drawn.push(gpu);
     $(`panel-${i}`).dataset.query = JSON.stringify(relightParams(panelMethod(i)));
   }
@@ -386,7 +310,7 @@ function drawAll() {
     const gpu = view("wipe");
     textures(gpu, wipe);
     gpu.setTexture("lut", lut?.grid || null);
-    const [w, h] = size($("wipe"), state.proxy.grid);
+    const [w, h] = canvasSize($("wipe"), state.proxy.grid);
     const split = Number($("wipe-position").value) / 100;
     if (paint(gpu, { relight: wipe.relight, image: wipe.image, original: "proxy", gain, display, split }, w, h)) {
       drawn.push(gpu);
@@ -396,7 +320,7 @@ function drawAll() {
   if (delta) {
     const gpu = view("delta", "delta");
     for (const s of delta.sources) textures(gpu, s);
-    const [w, h] = size($("delta"), state.proxy.grid);
+    const [w, h] = canvasSize($("delta"), state.proxy.grid);
     if (paint(gpu, delta.frame, w, h)) {
       drawn.push(gpu);
       scheduleStats();
@@ -442,7 +366,7 @@ function scheduleStats() {
     if (!delta || !state.proxy) return;
     const gpu = view("delta", "delta");
     for (const s of delta.sources) textures(gpu, s);
-    const [w, h] = size($("delta"), state.proxy.grid);
+    const [w, h] = canvasSize($("delta"), state.proxy.grid);
     const values = gpu.read({ ...delta.frame, values: true }, w, h);
     const de = new Float32Array(w * h);
     for (let i = 0; i < de.length; i += 1) de[i] = values[4 * i];
@@ -469,7 +393,8 @@ function updateMatrix() {
     `panel ${i + 1}: ${plan.summary}`,
     `${plan.from.name} → ${plan.to.name}, working space ${plan.working_space}`,
   ];
-  if (bilinear && controlOf().control) lines.push(`control: ${relightParams("bilinear").alpha ? "α " + relightParams("bilinear").alpha : "blend " + relightParams("bilinear").blend}`);
+  const { alpha, blend } = relightParams("bilinear");
+  if (bilinear && (alpha || blend)) lines.push(alpha ? `control: α ${alpha}` : `control: blend ${blend}`);
   if (matrix) lines.push("out = M @ in (working space):", rows(matrix));
   else lines.push("(a per-pixel method: no single matrix; relit by the service)");
   for (const w of plan.warnings) lines.push("warning: " + w);
@@ -526,44 +451,8 @@ async function fetchLut(name, signal) {
 
 // --- loading ----------------------------------------------------------------------------------------
 
-function megabytes(n) {
-  return `${(n / 1048576).toFixed(1)} MiB`;
-}
-
-function showInfo(info) {
-  const dl = $("info");
-  dl.textContent = "";
-  const row = (term, text) => {
-    const dt = document.createElement("dt");
-    const dd = document.createElement("dd");
-    dt.textContent = term;
-    dd.textContent = text;
-    dl.append(dt, dd);
-  };
-  row("File", `${state.fileName}: ${info.format}, ${megabytes(state.file.size)}`);
-  row("Colour space", `${info.colour_space} (${info.reason})`);
-  for (const part of info.parts) {
-    const name = part.name ? ` “${part.name}”` : "";
-    const types = [...new Set(part.formats)].join("/");
-    const groups = part.layers.map((l) => (l ? l.slice(0, -1) : "RGB")).join(", ") || "none (not relit)";
-    const data = (part.data_layers || []).map((d) => `${d.layer ? d.layer.slice(0, -1) : "RGB"} (${d.reason})`);
-    const copied = data.length ? `; copied unchanged: ${data.join(", ")}` : "";
-    row(`Part ${part.index}${name}`, `${part.width}×${part.height}, ${part.channels.join(" ")} (${types}); layers: ${groups}${copied}`);
-  }
-  if (state.proxy) row("On the GPU", `${state.proxy.grid.width}×${state.proxy.grid.height} half floats, scene-linear Rec.709`);
-  $("input-space").options[0].textContent = `as detected (${info.colour_space})`;
-}
-
-function fillLayers(info) {
-  const layers = [];
-  for (const part of info.parts) {
-    const name = part.name ? ` “${part.name}”` : "";
-    for (const prefix of part.layers) {
-      layers.push([`${part.index}|${prefix}`, `part ${part.index}${name}: ${prefix ? prefix.slice(0, -1) : "RGB"}`]);
-    }
-  }
-  options($("layer"), layers, layers.length ? layers[0][0] : "");
-  $("layer").disabled = layers.length < 2;
+function shownFile() {
+  return { fileName: state.fileName, fileSize: state.file.size, proxy: state.proxy?.grid };
 }
 
 async function keepImage(file, name) {
@@ -585,7 +474,7 @@ async function fetchProxy() {
 async function useProxy() {
   if (!state.image) return;
   await fetchProxy();
-  if (state.info) showInfo(state.info);
+  if (state.info) showInfo(state.info, shownFile());
   changed();
 }
 
@@ -609,7 +498,7 @@ async function loadFile(file, name) {
     $("layer").value = before.layer;
     throw error;
   }
-  showInfo(state.info);
+  showInfo(state.info, shownFile());
   changed();
 }
 
@@ -726,7 +615,9 @@ function sliderText() {
   $("blend-value").textContent = numberText($("blend").value);
   const ev = Number($("exposure").value);
   $("exposure-value").textContent = `${ev > 0 ? "+" : ""}${numberText(ev)} stops`;
-  if ($("view").value === "srgb") $("view-note").textContent = "sRGB: exposure, clip to [0, 1], the sRGB encoding (on the GPU)";
+  if ($("view").value === "srgb") {
+    $("view-note").textContent = "sRGB: exposure, clip to [0, 1], the sRGB encoding (on the GPU)";
+  }
 }
 
 // Entering the α control starts from the coefficients' own transfer (1 - k^i_ii), rounded to the slider.
@@ -772,50 +663,7 @@ async function connect() {
   changed();
 }
 
-// For checks and benchmarks (server/tests/test_page_browser.py, benchmarks/bench_page.py): what a panel
-// shows, drawn into a float target at the proxy's own size, before (display "linear") or after display.
-window.relightPage = {
-  state,
-  read(which, display = "linear") {
-    const source = panelSource(String(which));
-    if (!source || !state.proxy) return null;
-    const gpu = which === "original" ? view("wipe") : view(`panel-${which}`);
-    textures(gpu, source);
-    const { width, height } = state.proxy.grid;
-    const gain = 2 ** Number($("exposure").value);
-    const values = gpu.read({ relight: source.relight, image: source.image, gain, display }, width, height);
-    const bytes = new Uint8Array(values.buffer);
-    let text = "";
-    for (let i = 0; i < bytes.length; i += 32768) text += String.fromCharCode(...bytes.subarray(i, i + 32768));
-    return { width, height, data: btoa(text) };
-  },
-  // One panel's pass alone, `count` times into a width × height 8-bit target, each to the GPU's finish:
-  // the shader's own time (benchmarks/bench_page.py compares the methods with it), in milliseconds.
-  timePass(which, width, height, count) {
-    const source = panelSource(String(which));
-    if (!source || !state.proxy) return null;
-    const gpu = view(`panel-${which}`);
-    const gl = gpu.gl;
-    const texture = gl.createTexture();
-    gl.bindTexture(gl.TEXTURE_2D, texture);
-    gl.texStorage2D(gl.TEXTURE_2D, 1, gl.RGBA8, width, height);
-    const fbo = gl.createFramebuffer();
-    gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
-    gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
-    const frame = { relight: source.relight, image: source.image, gain: 1, display: "srgb" };
-    const times = [];
-    for (let i = 0; i < count; i += 1) {
-      const t0 = performance.now();
-      gpu.draw(frame, width, height, fbo);
-      gpu.finish();
-      times.push(performance.now() - t0);
-    }
-    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
-    gl.deleteFramebuffer(fbo);
-    gl.deleteTexture(texture);
-    return times;
-  },
-};
+installProbe({ state, panelSource, view, textures });
 
 async function main() {
   document.body.dataset.busy = "0";

@@ -332,7 +332,8 @@ export class GPUView {
   _use(variant) {
     const gl = this.gl;
     if (!this.programs.has(variant)) {
-      const [vertex, fragment] = this.kind === "delta" ? [DELTA_VERTEX, DELTA_FRAGMENT] : [RELIGHT_VERTEX, RELIGHT_FRAGMENT];
+      const delta = this.kind === "delta";
+      const [vertex, fragment] = delta ? [DELTA_VERTEX, DELTA_FRAGMENT] : [RELIGHT_VERTEX, RELIGHT_FRAGMENT];
       const name = this.kind === "delta" ? "VALUES" : "DISPLAY";
       this.programs.set(variant, compile(gl, vertex, fragment, `#define ${name} ${variant}\n`));
     }
@@ -411,7 +412,9 @@ export class GPUView {
     gl.deleteTexture(texture);
     const rows = new Float32Array(out.length); // readPixels gives the bottom row first
     const stride = width * 4;
-    for (let y = 0; y < height; y += 1) rows.set(out.subarray((height - 1 - y) * stride, (height - y) * stride), y * stride);
+    for (let y = 0; y < height; y += 1) {
+      rows.set(out.subarray((height - 1 - y) * stride, (height - y) * stride), y * stride);
+    }
     return rows;
   }
 
@@ -419,4 +422,28 @@ export class GPUView {
   finish() {
     this.gl.readPixels(0, 0, 1, 1, this.gl.RGBA, this.gl.UNSIGNED_BYTE, this.pixel || (this.pixel = new Uint8Array(4)));
   }
+}
+
+// --- sizes ---------------------------------------------------------------------------------------------
+
+function fitted(grid, box) {
+  const scale = Math.min(1, box[0] / grid.width, box[1] / grid.height);
+  return [Math.max(1, Math.round(grid.width * scale)), Math.max(1, Math.round(grid.height * scale))];
+}
+
+function deviceBox(canvas) {
+  const dpr = window.devicePixelRatio || 1;
+  const rect = canvas.getBoundingClientRect();
+  return [Math.max(1, Math.round(rect.width * dpr)), Math.max(1, Math.round(rect.height * dpr))];
+}
+
+// A canvas's drawing size: the proxy's own when it is at most 10 % over the canvas's box (the proxy is
+// fetched at the largest view's box, rounded up: no resampling there), else fitted to the box.
+export function canvasSize(canvas, grid) {
+  const [w, h] = fitted(grid, deviceBox(canvas).map((v) => v * 1.1));
+  if (canvas.width !== w || canvas.height !== h) {
+    canvas.width = w;
+    canvas.height = h;
+  }
+  return [w, h];
 }

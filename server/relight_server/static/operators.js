@@ -52,7 +52,9 @@ export function transferProblem(control, plan) {
   return "";
 }
 
-const operatorMatrix = (a, k) => [0, 1, 2].map((c) => [0, 1, 2].map((d) => a[0] * k[0][c][d] + a[1] * k[1][c][d] + a[2] * k[2][c][d]));
+// sum_e a_e K_e, rows c and columns d (eq. 7)
+const operatorMatrix = (a, k) =>
+  [0, 1, 2].map((c) => [0, 1, 2].map((d) => a[0] * k[0][c][d] + a[1] * k[1][c][d] + a[2] * k[2][c][d]));
 
 function divisionMatrix(a, k, threshold) {
   const m = operatorMatrix(a, k);

@@ -1,0 +1,50 @@
+// The page's hooks for checks and benchmarks (server/tests/test_page_browser.py, benchmarks/bench_page.py),
+// as window.relightPage: what a panel shows, drawn into a float target at the proxy's own size, before
+// (display "linear") or after display; one panel's pass timed alone.
+
+const $ = (id) => document.getElementById(id);
+
+export function installProbe({ state, panelSource, view, textures }) {
+  window.relightPage = {
+    state,
+    read(which, display = "linear") {
+      const source = panelSource(String(which));
+      if (!source || !state.proxy) return null;
+      const gpu = which === "original" ? view("wipe") : view(`panel-${which}`);
+      textures(gpu, source);
+      const { width, height } = state.proxy.grid;
+      const gain = 2 ** Number($("exposure").value);
+      const values = gpu.read({ relight: source.relight, image: source.image, gain, display }, width, height);
+      const bytes = new Uint8Array(values.buffer);
+      let text = "";
+      for (let i = 0; i < bytes.length; i += 32768) text += String.fromCharCode(...bytes.subarray(i, i + 32768));
+      return { width, height, data: btoa(text) };
+    },
+    // One panel's pass alone, `count` times into a width × height 8-bit target, each to the GPU's finish:
+    // the shader's own time (benchmarks/bench_page.py compares the methods with it), in milliseconds.
+    timePass(which, width, height, count) {
+      const source = panelSource(String(which));
+      if (!source || !state.proxy) return null;
+      const gpu = view(`panel-${which}`);
+      const gl = gpu.gl;
+      const texture = gl.createTexture();
+      gl.bindTexture(gl.TEXTURE_2D, texture);
+      gl.texStorage2D(gl.TEXTURE_2D, 1, gl.RGBA8, width, height);
+      const fbo = gl.createFramebuffer();
+      gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
+      gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
+      const frame = { relight: source.relight, image: source.image, gain: 1, display: "srgb" };
+      const times = [];
+      for (let i = 0; i < count; i += 1) {
+        const t0 = performance.now();
+        gpu.draw(frame, width, height, fbo);
+        gpu.finish();
+        times.push(performance.now() - t0);
+      }
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      gl.deleteFramebuffer(fbo);
+      gl.deleteTexture(texture);
+      return times;
+    },
+  };
+}
