@@ -101,14 +101,31 @@ void main() {
 }
 `;
 
+// EXACT (a #define): 1 when the target is the texture's size: a texel fetch, no filtering (cheaper).
+const FETCH = `
+vec3 fetch(sampler2D image) {
+#if EXACT == 1
+  ivec2 size = textureSize(image, 0);
+  return texelFetch(image, ivec2(int(gl_FragCoord.x), size.y - 1 - int(gl_FragCoord.y)), 0).rgb;
+#else
+  return texture(image, vUv).rgb;
+#endif
+}
+`;
+
 // DISPLAY (a #define of the program: SwiftShader runs both sides of a branch, so each variant is its own
 // program): 0 linear (for checks), 1 clip and the sRGB encoding, 2 the view's 3D LUT.
 const DISPLAY = `
 uniform highp sampler3D uLut;
 uniform vec2 uShaper;          // the LUT's log2 shaper: lowest and highest stop (relight_server.gpu_data)
+// The sRGB encoding; above the linear toe, 1.055 v^(1/2.4) - 0.055 as a least-squares fit in √v, ⁴√v, ⁸√v
+// and v (over 4 million points of [0.0031308, 1]: within 0.015 of a code of 255): three square roots cost
+// SwiftShader less than one pow.
 vec3 srgb(vec3 v) {
   v = clamp(v, 0.0, 1.0);
-  return mix(12.92 * v, 1.055 * pow(v, vec3(1.0 / 2.4)) - 0.055, step(vec3(0.0031308), v));
+  vec3 s1 = sqrt(v), s2 = sqrt(s1), s3 = sqrt(s2);
+  vec3 curve = 0.6445602067982049 * s1 + 0.7099462183695013 * s2 - 0.3360518811309625 * s3 - 0.018485844491825637 * v;
+  return mix(12.92 * v, curve, step(vec3(0.0031308), v));
 }
 vec3 display(vec3 rgb) {
 #if DISPLAY == 0
@@ -133,9 +150,10 @@ in vec2 vUv;
 flat in mat3 vDivide;
 flat in mat3 vMultiply;
 out vec4 outColor;
+${FETCH}
 ${DISPLAY}
 void main() {
-  vec3 c = texture(uImage, vUv).rgb;
+  vec3 c = fetch(uImage);
   vec3 rgb = vMultiply * (vDivide * c);  // (c ⊘ old) ⊗ new, or the plan's matrix
   outColor = vec4(display(rgb * uGain), 1.0);
 }
@@ -157,7 +175,7 @@ flat in mat3 vMultiplyA;
 flat in mat3 vDivideB;
 flat in mat3 vMultiplyB;
 out vec4 outColor;
-const float PI = 3.14159265358979;
+${FETCH}
 vec3 lab(vec3 xyz) {
   vec3 t = xyz / uWhite;
   const float e = 216.0 / 24389.0, k = 24389.0 / 27.0;
@@ -205,8 +223,8 @@ float deltaE00(vec3 l1, vec3 l2) {
   return sqrt(max(0.0, x * x + y * y + z * z + rt * y * z));
 }
 void main() {
-  vec3 a = vMultiplyA * (vDivideA * texture(uImageA, vUv).rgb) * uGain;
-  vec3 b = vMultiplyB * (vDivideB * texture(uImageB, vUv).rgb) * uGain;
+  vec3 a = vMultiplyA * (vDivideA * fetch(uImageA)) * uGain;
+  vec3 b = vMultiplyB * (vDivideB * fetch(uImageB)) * uGain;
   float de = deltaE00(lab(uToXYZ * a), lab(uToXYZ * b));
 #if VALUES == 1
   outColor = vec4(de, 0.0, 0.0, 1.0);
@@ -329,15 +347,17 @@ export class GPUView {
     this.textures.set(name, { texture, grid, target });
   }
 
-  _use(variant) {
+  _use(variant, exact) {
     const gl = this.gl;
-    if (!this.programs.has(variant)) {
+    const key = `${variant}/${exact}`;
+    if (!this.programs.has(key)) {
       const delta = this.kind === "delta";
       const [vertex, fragment] = delta ? [DELTA_VERTEX, DELTA_FRAGMENT] : [RELIGHT_VERTEX, RELIGHT_FRAGMENT];
       const name = this.kind === "delta" ? "VALUES" : "DISPLAY";
-      this.programs.set(variant, compile(gl, vertex, fragment, `#define ${name} ${variant}\n`));
+      const defines = `#define ${name} ${variant}\n#define EXACT ${exact ? 1 : 0}\n`;
+      this.programs.set(key, compile(gl, vertex, fragment, defines));
     }
-    this.program = this.programs.get(variant);
+    this.program = this.programs.get(key);
     gl.useProgram(this.program);
   }
 
@@ -373,7 +393,9 @@ export class GPUView {
     const gl = this.gl;
     const lut = this.textures.get("lut");
     const display = frame.display === "lut" && !lut ? "srgb" : frame.display;
-    this._use(this.kind === "delta" ? (frame.values ? 1 : 0) : { linear: 0, srgb: 1, lut: 2 }[display]);
+    const images = (this.kind === "delta" ? [frame.imageA, frame.imageB] : [frame.image]).map((n) => this.textures.get(n));
+    const exact = images.every((t) => t && t.grid.width === width && t.grid.height === height);
+    this._use(this.kind === "delta" ? (frame.values ? 1 : 0) : { linear: 0, srgb: 1, lut: 2 }[display], exact);
     gl.bindVertexArray(this.vao);
     const u = (name) => gl.getUniformLocation(this.program, name);
     gl.uniform1f(u("uGain"), frame.gain);
