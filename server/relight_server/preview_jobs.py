@@ -9,8 +9,9 @@ is decoded (:func:`relight_server.jobs.check_header`).
 Pixels are decoded at reduced resolution (:mod:`relight_server.reduced`: a MIP level, or bands averaged down
 while they are read, the job's cancel flag looked at between bands), then resized by OpenImageIO.
 
-- :func:`proxy_job`: one part's layer, downscaled to a long edge, as a float32 EXR that
-  keeps the file's colour space: the page sends it back for every preview instead of the whole frame.
+- :func:`proxy_job`: one part's layer, downscaled to a long edge, as a float32 EXR that keeps the file's
+  colour space: a client of /v1/preview sends it back instead of the whole frame (the page itself keeps
+  the image on the service and draws on the GPU: gpu_data.py).
 - :func:`preview_job`: a layer downscaled, relit as ``relight apply`` would (the same planner) and
   display-encoded (exposure, then the plain sRGB encoding or one of the config's views) into a PNG.
 - :func:`delta_job`: the ΔE00 map between two previews, as the example sheet's ramp, and its statistics.
