@@ -534,8 +534,11 @@ def main() -> int:
         help="also relight an N-frame shot two at a time against "
         "xargs -P 2 ocioconvert and cp, --jobs 1 against 2, and one file above the start-up floor",
     )
-    ap.add_argument("--io", action="store_true", help="also time OpenImageIO's and the OpenEXR bindings' reads and "
-                    "writes and the products, in one process")
+    ap.add_argument(
+        "--io",
+        action="store_true",
+        help="also time OpenImageIO's and the OpenEXR bindings' reads and writes and the products, in one process",
+    )
     ap.add_argument("--frames", default=",".join(FRAMES), help="the frames to run, e.g. 'half none,half zip'")
     args = ap.parse_args()
 

@@ -141,6 +141,8 @@ def parse_patterns(values) -> tuple[str, ...]:
     if isinstance(values, str):
         values = [values]
     return tuple(p.strip() for v in values for p in str(v).split(",") if p.strip())
+
+
 def _chart(chart, method: str):
     """The request's chart as a :class:`relight.methods.chart.Chart` (or None), or a :class:`UsageError`: a
     malformed chart, or a method that needs a chart without one."""

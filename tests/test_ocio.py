@@ -1,4 +1,3 @@
-
 """OCIO export and import with real files and the real OCIO tools (ociocheck, oiiotool, ocioconvert)."""
 
 import base64

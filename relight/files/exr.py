@@ -236,8 +236,9 @@ def _relight_all_deep(src: Path, path: Path, specs: list, work: list, overwrite,
         for k, job in enumerate(work):
             deep = inp.read_native_deep_image(k, 0)
             if deep is None:
-                raise InputError(f"{src}: damaged or truncated EXR: cannot read the deep samples of part {k}: "
-                                 f"{_oiio_error(inp)}")
+                raise InputError(
+                    f"{src}: damaged or truncated EXR: cannot read the deep samples of part {k}: {_oiio_error(inp)}"
+                )
             if job is not None:
                 recipe, groups = job
                 for idx in groups:

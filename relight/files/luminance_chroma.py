@@ -71,9 +71,7 @@ def decode(channels: dict, chromaticities=None) -> dict:
     h, w = y.shape
     if "RY" not in channels:
         return {c: y.astype(np.float32) for c in "RGB"}
-    ry, by = (
-        _upsample(channels[n].pixels, h, w, channels[n].xSampling, channels[n].ySampling) for n in ("RY", "BY")
-    )
+    ry, by = (_upsample(channels[n].pixels, h, w, channels[n].xSampling, channels[n].ySampling) for n in ("RY", "BY"))
     yw = luminance_weights(chromaticities if chromaticities is not None else _REC709)
     with np.errstate(all="ignore"):
         r = (ry + 1.0) * y
@@ -115,8 +113,11 @@ def _read(path):
         raise InputError(f"{path}: damaged or truncated EXR: cannot read pixels: {safe_text(exc, limit=300)}") from None
     channels = f.parts[0].channels if f.parts else {}
     y = channels.get("Y")
-    if y is None or getattr(y, "pixels", None) is None or np.ndim(y.pixels) != 2 or any(
-        getattr(channels.get(n), "pixels", None) is None for n in ("RY", "BY") if n in channels
+    if (
+        y is None
+        or getattr(y, "pixels", None) is None
+        or np.ndim(y.pixels) != 2
+        or any(getattr(channels.get(n), "pixels", None) is None for n in ("RY", "BY") if n in channels)
     ):
         raise InputError(f"{path}: damaged or truncated EXR: the OpenEXR library decodes no Y, RY, BY pixels")
     return f

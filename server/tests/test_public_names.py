@@ -24,5 +24,3 @@ def test_the_service_imports_only_public_names_of_relight():
                 if isinstance(base, ast.Name) and base.id in ("relight", "ocio"):
                     private.append(f"{path.name}:{node.lineno} .{node.attr}")
     assert not private, private
-
-
