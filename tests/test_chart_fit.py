@@ -142,9 +142,9 @@ def test_what_it_cannot_fit_is_one_clear_line(ws):
 @pytest.mark.parametrize("method", ["chart-fit", "chart-fit:rootpoly"])
 def test_without_a_chart_it_refuses_and_says_how_to_give_one(method):
     pixels = np.full((2, 2, 3), 0.5, np.float32)
-    with pytest.raises(UsageError, match=f"^{method} needs a chart: use --from chart"):
+    with pytest.raises(UsageError, match=f"^{method} needs a chart: pass --from chart"):
         relight.relight(pixels, "A", "D65", method=method)
-    with pytest.raises(UsageError, match=f"^{method} needs a chart: use --from chart"):
+    with pytest.raises(UsageError, match=f"^{method} needs a chart: pass --from chart"):
         RelightRequest("A", "D65", method=method).checked()
     RelightRequest("A", "D65", method="bilinear", chart=np.ones((24, 3))).checked()  # ignored by the others
 

@@ -80,7 +80,7 @@ def test_chart_fit_from_a_region_or_without_a_chart_is_one_line_and_writes_nothi
     x, y, w, h = plate.grey_card
     res = _run("apply", str(src), "-o", str(out), "--from", f"region:{x},{y},{w},{h}", "--to", "A", "--method",
                "chart-fit")  # fmt: skip
-    assert res.returncode == 2 and "chart-fit needs a chart: use --from chart" in res.stderr and not out.exists()
+    assert res.returncode == 2 and "chart-fit needs a chart: pass --from chart" in res.stderr and not out.exists()
     res = _run("apply", str(src), "-o", str(out), "--from", "D65", "--to", "A", "--method", "chart-fit:rootpoly")
     assert res.returncode == 2 and "needs a chart" in res.stderr and not out.exists()
     assert len(res.stderr.strip().splitlines()) == 1

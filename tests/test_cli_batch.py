@@ -297,7 +297,8 @@ def test_multipart_exr_keeps_data_channels_and_relights_both_colour_groups(tmp_p
         np.testing.assert_allclose(px_out[..., rgb], want.astype(np.float32), rtol=1e-3, atol=1e-3)
         assert not np.allclose(px_out[..., rgb], px_in[..., rgb], rtol=1e-2)  # it was relit
         assert spec_out.getattribute("colorInteropID") == "lin_rec709_scene"
-        assert spec_out.getattribute("chromaticities") is None  # stale once the colours changed
+        # kept beside the colorInteropID they agree with, for readers that ignore the ID
+        np.testing.assert_allclose(spec_out.getattribute("chromaticities"), rec709, atol=1e-6)
         assert spec_out.getattribute("relight:method") == "bilinear"
         assert spec_out.getattribute("relight:space") == "Linear Rec.709 (sRGB)"
         assert spec_out.getattribute("relight:to").startswith("A ")
@@ -322,7 +323,7 @@ def _bad_input(kind, tmp_path):
         truncate(path)
     elif kind == "one-channel image":
         path = tmp_path / "mask.exr"
-        write_exr(path, np.ones((16, 16, 1), np.float32), names=("Y",))
+        write_exr(path, np.ones((16, 16, 1), np.float32), names=("Z",))  # Y alone would be a luminance image
     elif kind == "same path in and out":
         out = good
     else:

@@ -556,7 +556,8 @@ def test_error_types_are_the_shared_ones():
 
 def test_a_message_that_is_not_utf8_is_an_image_error_naming_the_file(tmp_path):
     """A damaged header makes OpenImageIO quote bytes that are not UTF-8, which its Python binding cannot
-    decode; relight.files.io reports the file with the message's text (bad bytes replaced), never the decode error."""
+    decode; relight.files.io reports the file as a damaged EXR with the OpenEXR library's reason, in one line,
+    never the decode error."""
     good = tmp_path / "good.exr"
     write_with_oiio(good, [(rgb_spec(4, 4, "half", ("R", "G", "B")), np.ones((4, 4, 3), np.float32))])
     data = good.read_bytes()
@@ -564,10 +565,10 @@ def test_a_message_that_is_not_utf8_is_an_image_error_naming_the_file(tmp_path):
     bad = tmp_path / "bad type.exr"
     bad.write_bytes(data.replace(b"chlist", b"\xff\xfelist"))
     for read in (rio.read_header, rio.read_image):
-        with pytest.raises(rio.InputError, match="not an image") as info:
+        with pytest.raises(rio.InputError, match="damaged or truncated EXR: the OpenEXR library cannot read") as info:
             read(bad)
         message = str(info.value)
-        assert message.startswith(f"{bad}: ") and "\n" not in message and "\ufffd" in message
+        assert message.startswith(f"{bad}: ") and "\n" not in message and "decode" not in message
     assert rio._oiio_error() == "unknown OpenImageIO error"  # the message was taken, none is pending
 
 

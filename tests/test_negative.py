@@ -71,7 +71,12 @@ def test_apply_flag_on_a_real_file(photo, tmp_path, capsys):
         assert main(["apply", *argv]) == 0
         outs[policy] = oiio.ImageBuf(str(out)).get_pixels(oiio.FLOAT)[..., :3]
     assert (outs["keep"] < 0).any() and outs["clamp"].min() >= 0
-    np.testing.assert_allclose(outs["clamp"], np.maximum(outs["keep"], 0), rtol=1e-6, atol=1e-9)
+    # keep's half frame is relit in half with one rounding, clamp's in float32 then rounded to half
+    # (docs/benchmarks.md): they agree to one half ulp, and the clamp leaves no negative
+    want = np.maximum(outs["keep"], 0)
+    ulp = np.spacing(np.maximum(np.abs(outs["clamp"]), np.abs(want)).astype(np.float16)).astype(np.float32)
+    assert (np.abs(outs["clamp"] - want) <= ulp).all()
+    assert np.mean(outs["clamp"] != want) < 1e-3
     argv = [path, "-o", str(tmp_path / "x.exr"), "--from", "D65", "--to", "A", "--negative", "wrap"]
     res = subprocess.run([sys.executable, "-m", "relight.cli", "apply", *argv], capture_output=True, text=True)
     assert res.returncode == 2 and "--negative" in res.stderr and not (tmp_path / "x.exr").exists()

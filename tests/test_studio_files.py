@@ -21,6 +21,7 @@ oiio = pytest.importorskip("OpenImageIO")
 
 from relight.batch import frames  # noqa: E402
 from relight.cli import main as cli_main  # noqa: E402
+from relight.errors import UsageError  # noqa: E402
 
 SAMPLES = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "openexr-images"
 needs_samples = pytest.mark.skipif(not SAMPLES.is_dir(), reason="../shared/data/openexr-images is not there")
@@ -79,7 +80,7 @@ def test_frames_are_fileseq_ranges():
     assert frames.parse_frames("-2-9") == list(range(-2, 10))
     assert frames.parse_frames("1-100x2")[:3] == [1, 3, 5] and len(frames.parse_frames("1-100x2")) == 50
     assert frames.parse_frames("-5--2") == [-5, -4, -3, -2]
-    with pytest.raises(frames.SettingsError, match="bad --frames"):
+    with pytest.raises(UsageError, match="bad --frames"):
         frames.parse_frames("1-9x0")
 
 

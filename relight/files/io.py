@@ -204,7 +204,9 @@ def _open(path: Path) -> oiio.ImageInput:
             why = _exr_header_error(path)
             if why is None and _subsampled(path):  # a valid header OpenImageIO does not take
                 raise InputError(f"{path}: an EXR with sub-sampled channels, which OpenImageIO cannot read")
-            why = why or "OpenImageIO refuses its header (the OpenEXR library reads it)"
+            if why is None:  # OpenImageIO's own reason, less its advice to raise its limits
+                said = " ".join(message.split("If this is a valid file")[0].split())
+                why = "OpenImageIO refuses its header, which the OpenEXR library reads" + (f" ({said})" if said else "")
             raise InputError(f"{path}: damaged or truncated EXR: {why}")
         raise InputError(f"{path}: not an image OpenImageIO can read ({message})")
     return inp

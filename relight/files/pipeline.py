@@ -425,7 +425,7 @@ def _relight_luminance_chroma(task: Task, planner: Planner, **options) -> Recipe
             raise type(exc)(str(exc).replace(str(rgb), str(task.source))) from None
     finally:
         shutil.rmtree(folder, ignore_errors=True)
-    note = f"{task.output}: {task.source} is luminance/chroma (Y, RY, BY): decoded to RGB, written as RGB"
+    note = f"{task.output}: {task.source} is a luminance/chroma EXR: decoded to RGB by its chromaticities"
     return dataclasses.replace(recipe, notes=(*recipe.notes, note))
 
 

@@ -60,7 +60,7 @@ ADAPTATION = "CAT16"
 MIN_PATCHES = {"3x3": 6, "rootpoly": 12}
 #: Angle (degrees, RGB) between the old light given and the chart's neutral row beyond which a plan warns.
 SOURCE_WARN_DEG = 2.0
-NEEDS_CHART = "needs a chart: use --from chart (the service: from=chart)"
+NEEDS_CHART = "needs a chart: pass --from chart"  # the service says "pass from=chart" (http_wording)
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,8 @@
   the OpenAPI schema is behind the key, and an unknown path is 401, not 404. Several keys may be given,
   comma-separated: each is a client of its own. An address that sent ``key_failures`` wrong keys waits
   1 s before its next try, then 2, 4... up to :data:`MAX_BACKOFF_S` (429 with Retry-After, its key not
-  even compared); a right key clears its count.
+  even compared); a right key clears its count. A request with no key is not a guess: it is not counted
+  (a page's first requests, before it asks for the key).
 
 The request's client, for the fair share (:mod:`relight_server.workers`), is its key when there is one,
 else its address: :func:`current_client`.
@@ -173,6 +174,8 @@ class Access:
             _CLIENT.reset(token)
 
     def _check_key(self, headers, address: str) -> str:
+        if _header(headers, b"authorization") is None:  # no key sent, none guessed: a page before it asks
+            raise Problem("unauthorized", "send Authorization: Bearer <key>", headers={"WWW-Authenticate": "Bearer"})
         wait = self.backoff.wait(address)
         if wait > 0:
             raise _too_many(wait)

@@ -30,7 +30,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from relight.errors import RelightError
 from relight.request import RelightRequest
 
-from . import jobs, light_api, light_jobs, page
+from . import jobs, light_api, light_jobs, page, page_images
 from .access import Access, split_keys
 from .connections import ReceiveWatch, quiet_logs
 from .head import HeadAsGet
@@ -338,6 +338,7 @@ def create_app(limits: Limits | None = None, api_key: str | None = None) -> Fast
     app.add_exception_handler(Exception, bug_handler)
     app.include_router(router)
     page.install(app)  # the web page at / and its endpoints (page.py)
+    app.include_router(page_images.router)  # the page's images, kept for the GPU (page_images.py)
     light_api.install(app)  # POST /v1/light (light_api.py)
     app.openapi = functools.partial(_openapi, app, api_key is not None)
     return app

@@ -28,6 +28,32 @@ from dataclasses import dataclass, field
 
 from .problems import Problem
 
+#: The cache's bounds, from the environment (the service's Limits do not hold them yet).
+CACHE_ENV = {
+    "cap_mb": "RELIGHT_SERVER_PAGE_CACHE_MB",
+    "ttl_s": "RELIGHT_SERVER_PAGE_CACHE_TTL_S",
+    "per_client": "RELIGHT_SERVER_PAGE_CACHE_PER_CLIENT",
+}
+CACHE_DEFAULTS = {"cap_mb": 1024.0, "ttl_s": 1800.0, "per_client": 4}
+
+
+def cache_settings(environ=None) -> dict:
+    """The cache's bounds: the environment's, else the defaults; a ValueError names a bad one."""
+    environ = os.environ if environ is None else environ
+    out = dict(CACHE_DEFAULTS)
+    for name, env in CACHE_ENV.items():
+        text = environ.get(env, "").strip()
+        if text:
+            try:
+                value = float(text) if name != "per_client" else int(text)
+            except ValueError:
+                raise ValueError(f"{env}: {text!r} is not a number") from None
+            if value <= 0:
+                raise ValueError(f"{env}: {text!r} must be positive")
+            out[name] = value
+    return out
+
+
 ID_PATTERN = re.compile(r"^[0-9a-f]{64}$")
 
 

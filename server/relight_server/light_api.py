@@ -31,6 +31,8 @@ from .uploads import Upload, receive_image
 How = Annotated[
     str, Query(max_length=200, description="chart, region:X,Y,W,H (pixels of the data window) or estimate[:METHOD]")
 ]
+Space = Annotated[str, Query(max_length=200, description="the working space of the light")]
+InputSpace = Annotated[str | None, Query(max_length=200, description="the file's colour space")]
 #: The old light a plate request is checked with until the worker has measured the real one.
 PLACEHOLDER = "1,1,1"
 
@@ -57,7 +59,7 @@ def _checked_plate(query, how: str):
     except ValueError:  # an unknown method: the request's check names it
         needs_chart = False
     if needs_chart and kind != "chart":
-        raise UsageError(f"{get_method(method).name} needs a chart: use from=chart")
+        raise UsageError(f"{get_method(method).name} needs a chart: pass from=chart")
     request = query.request(source=PLACEHOLDER, method="bilinear" if needs_chart else method)
     return dataclasses.replace(request, method=get_method(method).name) if needs_chart else request
 
@@ -83,7 +85,7 @@ def light_headers(result: dict) -> dict:
     return {"X-Relight-Light": f"{light['source']} {rgb}{cct}"}
 
 
-def _check_light_params(how: str, space: str, input_space: str | None) -> None:
+def check_light_params(how: str, space: str, input_space: str | None) -> None:
     from relight.colorimetry.spaces import load_config, working_space
     from relight.errors import UnknownName
     from relight.light import check_how
@@ -119,12 +121,12 @@ def _check_light_params(how: str, space: str, input_space: str | None) -> None:
 async def light_endpoint(
     request: Request,
     how: How = "chart",
-    space: Annotated[str, Query(max_length=200, description="the working space of the light")] = "lin_rec709",
-    input_space: Annotated[str | None, Query(max_length=200, description="the file's colour space")] = None,
+    space: Space = "lin_rec709",
+    input_space: InputSpace = None,
 ) -> dict:
     service = request.app.state.service
     deadline = time.monotonic() + service.limits.timeout_s
-    await asyncio.get_running_loop().run_in_executor(None, _check_light_params, how, space, input_space)
+    await asyncio.get_running_loop().run_in_executor(None, check_light_params, how, space, input_space)
     with service.workers.admit():
         upload = Upload(service.root)
         try:

@@ -38,7 +38,7 @@ from starlette.background import BackgroundTask
 
 from relight.request import RelightRequest
 
-from . import preview_jobs
+from . import image_store, preview_jobs
 from .problems import BUSY_ERRORS, UPLOAD_ERRORS, Problem, openapi_responses
 from .query import RequestQuery, relight_query
 from .uploads import Upload, receive_image
@@ -148,8 +148,6 @@ async def page_settings(request: Request) -> dict:
     from relight.colorimetry.illuminants import CCT_RANGE_K
     from relight.maths.coefficients import PRESETS
 
-    from . import page_images
-
     display, names = await _in_thread(_views)
     default_space, input_spaces = await _in_thread(_spaces)
     limits = service.limits
@@ -165,7 +163,7 @@ async def page_settings(request: Request) -> dict:
         "max_pixels": limits.max_pixels,
         "formats": list(limits.formats),
         "jobs": limits.jobs,
-        "image_cache": page_images.cache_settings(),
+        "image_cache": image_store.cache_settings(),
     }
 
 
@@ -342,9 +340,6 @@ async def plan(
 
 
 def install(app: FastAPI) -> None:
-    """Add the page (``/``, ``/static/*``) and its endpoints to ``app`` (the GPU's: page_images.py)."""
-    from . import page_images
-
+    """Add the page (``/``, ``/static/*``) and its endpoints to ``app`` (the GPU's are page_images.py's)."""
     app.include_router(router)
-    app.include_router(page_images.router)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")

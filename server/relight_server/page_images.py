@@ -6,6 +6,8 @@ page's WebGL2 renderer draws from (format: :mod:`relight_server.gpu_data`).
 - ``GET /v1/images/{id}/proxy``: a layer fitted into ``width`` × ``height`` (the panel, in device pixels),
   scene-linear Rec.709 half floats; with a relight (``method`` and the lights), relit by the service first:
   what the page shows for the per-pixel methods, whose relight is not one matrix;
+- ``GET /v1/images/{id}/light``: the kept image's old light, as ``POST /v1/light`` answers for an upload:
+  the page's eyedropper and "Find the chart" (static/light.js) send no pixels;
 - ``GET /v1/view-lut``: one of the config's views baked to a 3D LUT, its measured error in
   ``X-Relight-LUT-Error``.
 
@@ -22,20 +24,13 @@ from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import FileResponse
 from starlette.background import BackgroundTask
 
-from . import gpu_data, image_store, page, preview_jobs
+from . import gpu_data, image_store, light_api, light_jobs, page, preview_jobs
 from .problems import Problem, openapi_responses
 from .query import RequestQuery, relight_query
 from .uploads import Upload, receive_image
 
 router = APIRouter()
 
-#: The cache's bounds, from the environment (the service's Limits do not hold them yet).
-CACHE_ENV = {
-    "cap_mb": "RELIGHT_SERVER_PAGE_CACHE_MB",
-    "ttl_s": "RELIGHT_SERVER_PAGE_CACHE_TTL_S",
-    "per_client": "RELIGHT_SERVER_PAGE_CACHE_PER_CLIENT",
-}
-CACHE_DEFAULTS = {"cap_mb": 1024.0, "ttl_s": 1800.0, "per_client": 4}
 SIDE_MAX = 8192  # a panel's width or height in device pixels
 
 ImageId = Annotated[str, Path(max_length=64, description="the image's id: the SHA-256 of its bytes (hex)")]
@@ -43,28 +38,11 @@ Side = Annotated[int, Query(ge=1, le=SIDE_MAX, description="the panel's size in 
 _BINARY = {200: {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}}
 
 
-def cache_settings(environ=None) -> dict:
-    """The cache's bounds: the environment's, else the defaults; a ValueError names a bad one."""
-    environ = os.environ if environ is None else environ
-    out = dict(CACHE_DEFAULTS)
-    for name, env in CACHE_ENV.items():
-        text = environ.get(env, "").strip()
-        if text:
-            try:
-                value = float(text) if name != "per_client" else int(text)
-            except ValueError:
-                raise ValueError(f"{env}: {text!r} is not a number") from None
-            if value <= 0:
-                raise ValueError(f"{env}: {text!r} must be positive")
-            out[name] = value
-    return out
-
-
 def store(request: Request) -> image_store.ImageStore:
     """The app's image store, made on first use in the service's private folder."""
     state = request.app.state
     if getattr(state, "image_store", None) is None:
-        settings = cache_settings()
+        settings = image_store.cache_settings()
         state.image_store = image_store.ImageStore(
             os.path.join(request.app.state.service.root, "images"),
             cap_bytes=int(settings["cap_mb"] * 1024 * 1024),
@@ -147,6 +125,28 @@ async def get_proxy(
         folder.remove()
         raise
     return _file_answer(out, folder, page._size_headers(result))
+
+
+@router.get(
+    "/v1/images/{image_id}/light",
+    summary="A kept image's light: from a ColorChecker, a neutral region or the image's statistics",
+    description="What `POST /v1/light` answers for the same image, measured on the kept copy (its first part "
+    "with colour, at full resolution: a region and the chart's corners are in its data window's pixels).",
+    responses=openapi_responses("not-found", *light_api.LIGHT_ERRORS),
+)
+async def image_light(
+    request: Request,
+    image_id: ImageId,
+    how: light_api.How = "chart",
+    space: light_api.Space = "lin_rec709",
+    input_space: light_api.InputSpace = None,
+) -> dict:
+    service = page._service(request)
+    deadline = time.monotonic() + service.limits.timeout_s
+    await page._in_thread(light_api.check_light_params, how, space, input_space)
+    with service.workers.admit(), store(request).use(image_id) as entry:
+        args = (entry.path, entry.format, how, space, input_space)
+        return await service.workers.run(light_jobs.light_job, *args, deadline=deadline)
 
 
 @router.get(

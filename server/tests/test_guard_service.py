@@ -10,6 +10,8 @@ import urllib.parse
 import numpy as np
 import pytest
 
+from relight_server.problems import http_wording
+
 oiio = pytest.importorskip("OpenImageIO")
 
 #: (from, to, space, method): one case per failure class, in forms the service accepts.
@@ -86,7 +88,7 @@ def test_every_text_case_of_the_study_has_the_apis_outcome_on_the_service(server
             kind, expected = api_outcome(*case)
             code, _, body = server.get(f"/v1/plan?{query(*case)}")
             doc = json.loads(body)
-            if kind == "refused":
-                assert code == 400 and doc["detail"] == expected[0], (case, doc)
+            if kind == "refused":  # in the service's words: query parameters, not flags
+                assert code == 400 and doc["detail"] == http_wording(expected[0]), (case, doc)
             else:
                 assert code == 200 and doc["warnings"] == expected, (case, doc)

@@ -84,6 +84,37 @@ def test_the_light_of_a_chart_a_region_and_an_estimate(server, plates):
     assert server.private_files() == []
 
 
+@pytest.fixture
+def keeping_server(tmp_path):
+    """A server of its own: the images it keeps stay in its private folder until it stops."""
+    from .conftest import Server
+
+    s = Server(tmp_path / "tmp", "--jobs", "1")
+    yield s
+    s.stop()
+
+
+def test_the_light_of_a_kept_image_is_the_uploads_without_its_pixels(keeping_server, plates):
+    """GET /v1/images/{id}/light (the page's eyedropper): the same reading as POST /v1/light, from the copy
+    the service keeps; an id it does not keep is a 404, a bad region the same 422."""
+    server = keeping_server
+    plate, data, _ = plates
+    code, _, body = server.post("/v1/images", data)
+    assert code == 200, body
+    image = json.loads(body)["id"]
+    x, y, w, h = plate.grey_card
+    for how in ("chart", f"region:{x + 2},{y + 2},{w - 4},{h - 4}"):
+        code, _, body = server.get(f"/v1/images/{image}/light?how={how}")
+        assert code == 200, body
+        kept = json.loads(body)
+        upload = json.loads(server.post(f"/v1/light?how={how}", data)[2])
+        np.testing.assert_allclose(kept["rgb"], upload["rgb"], rtol=1e-9)
+        assert kept["source"] == upload["source"] and (kept["width"], kept["height"]) == (720, 405)
+    _problem(server.get(f"/v1/images/{'0' * 64}/light?how=chart"), 404, "not-found")
+    _problem(server.get(f"/v1/images/{image}/light?how=region:700,400,50,50"), 422, "light-not-measured")
+    _problem(server.get(f"/v1/images/{image}/light?how=somewhere"), 400, "bad-parameter")
+
+
 def test_what_gives_no_light_is_a_422_of_one_line(server, plates):
     _, data, empty = plates
     doc = _problem(server.post("/v1/light?how=chart", empty), 422, "light-not-measured")
@@ -131,7 +162,7 @@ def test_chart_fit_through_the_service_relights_the_chart_onto_its_reference(ser
     x, y, w, h = plate.grey_card
     doc = _problem(server.post(f"/v1/relight?from=region:{x},{y},{w},{h}&to=A&method=chart-fit", data), 400,
                    "bad-parameter")  # fmt: skip
-    assert doc["detail"] == "chart-fit needs a chart: use from=chart"
+    assert doc["detail"] == "chart-fit needs a chart: pass from=chart"
     doc = _problem(server.post("/v1/relight?from=D65&to=A&method=chart-fit", data), 400, "bad-parameter")
     assert "needs a chart" in doc["detail"]
     assert server.private_files() == []

@@ -366,7 +366,7 @@ def visible_controls(driver) -> dict:
         """
         const out = {};
         for (const el of document.querySelectorAll("input, select, button, textarea")) {
-          if (el.disabled || el.offsetParent === null) continue;
+          if (el.disabled || el.offsetParent === null || !el.checkVisibility()) continue;  // a closed <details>
           const label = [...(el.labels || [])].map((l) => l.textContent.trim()).join(" ");
           const text = el.tagName === "BUTTON" ? el.textContent.trim() : "";
           out[el.id] = label || el.getAttribute("aria-label") || text;

@@ -1,6 +1,7 @@
 """The page's light from the image (static/light.js) in a real browser: "Find the chart" outlines the chart and
-sets the old light; the eyedropper (a rectangle dragged on the original) sets it from a grey card. Uses the
-browser and service harness of test_page_browser.py (skipped where chromium is missing)."""
+sets the old light; the eyedropper (a rectangle dragged on the original, which the GPU draws) sets it from a
+grey card; neither sends pixels (the service measures its kept copy). Uses the browser and service harness of
+test_page_browser.py (skipped where chromium is missing)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from selenium.webdriver.support.ui import WebDriverWait
 from relight.light import angle_deg
 from relight.light.plates import render_plate
 
-from .test_page_browser import KEY, LIMITS, PageServer, chromium, connect, settle
+from .test_page_browser import KEY, LIMITS, XHR_LOG, PageServer, chromium, connect, settle
 
 
 @pytest.fixture(scope="module")
@@ -46,9 +47,13 @@ def page(tmp_path_factory, plate):
         connect(driver, server)
         driver.find_element(By.ID, "file").send_keys(str(plate[1]))
         settle(driver)
+        driver.find_element(By.CSS_SELECTOR, "#light-measure summary").click()  # the eyedropper's box, closed at first
         WebDriverWait(driver, 60).until(lambda d: d.execute_script(
-            "return document.getElementById('light-picker').width === 640 && document.body.dataset.lightBusy === '0'"
+            "const c = document.getElementById('light-picker');"
+            "return c.width > 100 && c.width === document.getElementById('light-original').width"
         ))  # fmt: skip
+        settle(driver)
+        driver.execute_script(XHR_LOG)
         yield driver
     finally:
         driver.quit()
@@ -63,6 +68,9 @@ def _reading(driver, source: str) -> dict:
         )
     )
     line = driver.find_element(By.ID, "light-reading")
+    sent = driver.execute_script("return window.sent")
+    assert any(r.startswith("GET /v1/images/") and "/light?how=" in r for r, _ in sent), sent
+    assert all(size == 0 for _, size in sent), sent  # the service measures its kept copy: no pixels sent
     rgb = [float(driver.find_element(By.ID, f"from-{c}").get_attribute("value")) for c in "rgb"]
     return {"text": line.text, "rgb": rgb, "corners": json.loads(line.get_attribute("data-corners") or "null")}
 

@@ -57,6 +57,7 @@ ADDED = {  # each with its own tests
     "POST /v1/light",  # test_light_api.py
     "POST /v1/images",  # test_page_gpu.py: the page's image, kept once
     "GET /v1/images/{image_id}/proxy",
+    "GET /v1/images/{image_id}/light",  # test_light_api.py: the page's eyedropper
     "GET /v1/view-lut",
 }
 

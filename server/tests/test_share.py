@@ -247,6 +247,9 @@ def test_wrong_keys_from_an_address_wait_longer_and_longer_and_others_do_not():
     assert status == 429 and int(headers["retry-after"]) >= 1
     assert call(app, headers=right, client="10.0.0.2")[0] == 200
     assert rejected == ["unauthorized"] * 3 + ["too-many-requests"]
+    # no key at all is not a guess (a page's first requests, before it asks for the key): never counted
+    page = [call(app, headers=[host], client="10.0.0.3")[0] for _ in range(6)]
+    assert page == [401] * 6 and call(app, headers=right, client="10.0.0.3")[0] == 200
     backoff = Backoff(free=0)
     waits = [backoff.failed("x") for _ in range(8)]
     assert waits == sorted(waits) and waits[1] > 1.5 * waits[0] and waits[-1] <= 60

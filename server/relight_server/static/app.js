@@ -26,7 +26,7 @@ import {
 } from "./params.js";
 import { installProbe } from "./probe.js";
 import { bilinearMatrix, transferProblem } from "./operators.js";
-import { installLight } from "./light.js"; // issue 23: the old light measured on the image
+import { installLight, originalDrawn } from "./light.js"; // issue 23: the old light measured on the image
 
 const $ = (id) => document.getElementById(id);
 const DEFAULT_METHODS = ["classical", "bilinear", "cat:cat16", "auto"]; // each works with r,g,b lights
@@ -316,6 +316,14 @@ function drawAll() {
     if (paint(gpu, { relight: wipe.relight, image: wipe.image, original: "proxy", gain, display, split }, w, h)) {
       drawn.push(gpu);
     }
+  }
+  if ($("light-original")?.offsetParent) {  // the eyedropper's original, while its box is open
+    const gpu = view("light-original");
+    textures(gpu, { image: "proxy" });
+    gpu.setTexture("lut", lut?.grid || null);
+    const [w, h] = canvasSize($("light-original"), state.proxy.grid);
+    if (paint(gpu, { relight: IDENTITY, image: "proxy", gain, display }, w, h)) drawn.push(gpu);
+    originalDrawn();
   }
   const delta = deltaFrame(gain);
   if (delta) {
@@ -671,7 +679,8 @@ async function main() {
   buildLight("from");
   buildLight("to");
   wire();
-  installLight(() => state.file); // light.js: the eyedropper and "Find the chart"
+  installLight(() => state.image); // light.js: the eyedropper and "Find the chart"
+  $("light-measure").addEventListener("toggle", changed); // opened: its original is drawn
   if (apiKey()) $("api-key").placeholder = "a key is set for this tab";
   await track(
     connect().catch((error) => {

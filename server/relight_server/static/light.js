@@ -1,28 +1,22 @@
 // The old light from the image (issue 23): an eyedropper on the original (click, or drag a rectangle, on a
 // neutral surface) and "Find the chart" (a ColorChecker, outlined where it was found), both measured by the
-// service (POST /v1/light) on a proxy of the image; the measured r,g,b (Y = 1) becomes the old light.
+// service on its kept copy of the image (GET /v1/images/{id}/light: no pixels are sent); the measured r,g,b
+// (Y = 1) becomes the old light.
 //
-// The hook: app.js calls installLight(() => state.file) once. Everything else is here and in light.css:
-// the page's own controls are reached by their ids (layer, input-space, space, exposure, from-*), and the
-// old light is set as a user would set it (its inputs changed, their events dispatched), so app.js needs
-// to know nothing more of this.
+// The original is drawn on the GPU by app.js, into the canvas `light-original`, like every other view (so
+// exposure and the display view follow without a request); this module draws only the outline above it,
+// on the canvas `light-picker`, which takes the pointer. The hook: app.js calls installLight(() => state.image)
+// once; the old light is set as a user would set it (its inputs changed, their events dispatched).
 
 import { ServiceError, call } from "./api.js";
 
 const $ = (id) => document.getElementById(id);
-const EDGE = 1024; // the proxy's long edge: what the eyedropper and the chart detector see
-const CLICK = 3; // a click measures the (2 CLICK + 1)² pixels around it
-const POLL_MS = 300; // how often a new image is looked for (no request unless it changed)
+const CLICK = 3; // a click measures the (2 CLICK + 1)² image pixels around it
 
 const picker = {
-  file: null, // the image the proxy was made from
-  proxy: null, // its layer downscaled by the service (/v1/proxy): what is measured
-  key: "",
-  bitmap: null,
-  drag: null, // {x0, y0, x1, y1} in proxy pixels while the pointer is down
-  outline: null, // what the last reading found: {rect} or {corners}
-  loading: null,
-  failed: null, // an image the service refused: not asked again
+  drag: null, // {x0, y0, x, y, w, h} in image pixels while the pointer is down
+  outline: null, // what the last reading found: {rect} or {corners}, in image pixels
+  image: null, // the id the outline belongs to
 };
 
 function value(id, fallback = "") {
@@ -35,18 +29,20 @@ function build() {
   link.rel = "stylesheet";
   link.href = "/static/light.css";
   document.head.append(link);
-  const box = document.createElement("div");
+  const box = document.createElement("details");
   box.id = "light-measure";
   box.className = "light-measure";
-  box.innerHTML = `<p class="note">Or measure the old light on the image: click or drag a rectangle on a
-      neutral surface below (the eyedropper), or find its ColorChecker.</p>
+  box.innerHTML = `<summary>Measure the old light on the image</summary>
+    <p class="note">Click or drag a rectangle on a neutral surface (the eyedropper), or find its ColorChecker.</p>
     <button type="button" id="find-chart">Find the chart</button>
     <button type="button" id="estimate-light">Estimate from the image</button>
-    <canvas id="light-picker" role="img" tabindex="0"
-      aria-label="the original: click or drag a rectangle on a neutral surface to set the old light"></canvas>
+    <div class="light-stack">
+      <canvas id="light-original" aria-hidden="true"></canvas>
+      <canvas id="light-picker" role="img" tabindex="0"
+        aria-label="the original: click or drag a rectangle on a neutral surface to set the old light"></canvas>
+    </div>
     <p id="light-reading" class="note" role="status" aria-live="polite">Open an image to measure its light.</p>`;
-  const from = $("light-from");
-  from.after(box);
+  $("light-from").after(box);
 }
 
 function say(text, bad = false) {
@@ -55,65 +51,58 @@ function say(text, bad = false) {
   line.classList.toggle("light-error", bad);
 }
 
-// The proxy of the layer shown, and its original drawn for the eyedropper (once per image and layer).
-async function ensurePicker(file) {
-  const [part, layer] = value("layer", "0|").split("|");
-  const key = JSON.stringify([part, layer, value("input-space"), value("exposure", "0")]);
-  if (picker.file === file && picker.key === key && picker.proxy) return;
-  const { data: proxy } = await call("POST", "/v1/proxy", {
-    params: { part, layer, preview: EDGE },
-    body: file,
-    as: "blob",
-    label: "Preparing the eyedropper",
-  });
-  const params = { from: "D65", to: "D65", method: "original", preview: EDGE, exposure: value("exposure", "0") };
-  if (value("input-space")) params.input_space = value("input-space");
-  const { data: png } = await call("POST", "/v1/preview", { params, body: proxy, as: "blob", label: "Drawing the original" });
-  const bitmap = await createImageBitmap(png, { colorSpaceConversion: "none", premultiplyAlpha: "none" });
-  Object.assign(picker, { file, key, proxy, bitmap, outline: null, drag: null });
-  draw();
+// The size of the image the service measures: its first part with colour, whose data window a region's and
+// the chart's coordinates are in.
+function imageSize() {
+  const parts = installed.image()?.info?.parts || [];
+  const part = parts.find((p) => p.layers && p.layers.length) || parts[0];
+  return part ? [part.width, part.height] : null;
 }
 
+// The outline, drawn over the GPU's original at the original's size.
 function draw() {
   const canvas = $("light-picker");
-  const { bitmap } = picker;
-  if (!bitmap) return;
-  canvas.width = bitmap.width;
-  canvas.height = bitmap.height;
-  const ctx = canvas.getContext("2d");
-  ctx.drawImage(bitmap, 0, 0);
-  ctx.lineWidth = Math.max(1, Math.round(bitmap.width / 400));
-  const rect = picker.drag || picker.outline?.rect;
-  if (rect) {
-    ctx.strokeStyle = "#3cdc3c";
-    ctx.strokeRect(rect.x + 0.5, rect.y + 0.5, rect.w, rect.h);
+  const under = $("light-original");
+  const size = imageSize();
+  if (canvas.width !== under.width || canvas.height !== under.height) {
+    canvas.width = under.width;
+    canvas.height = under.height;
   }
+  const ctx = canvas.getContext("2d");
+  ctx.clearRect(0, 0, canvas.width, canvas.height);
+  if (!size || picker.image !== installed.image()?.id) return;
+  const s = canvas.width / size[0];
+  ctx.lineWidth = Math.max(1, Math.round(canvas.width / 300));
+  ctx.strokeStyle = "#3cdc3c";
+  const rect = picker.drag || picker.outline?.rect;
+  if (rect) ctx.strokeRect(rect.x * s + 0.5, rect.y * s + 0.5, rect.w * s, rect.h * s);
   const corners = picker.outline?.corners;
   if (corners) {
-    ctx.strokeStyle = "#3cdc3c";
     ctx.lineWidth *= 2;
     ctx.beginPath();
-    corners.forEach(([x, y], i) => (i ? ctx.lineTo(x, y) : ctx.moveTo(x, y)));
+    corners.forEach(([x, y], i) => (i ? ctx.lineTo(x * s, y * s) : ctx.moveTo(x * s, y * s)));
     ctx.closePath();
     ctx.stroke();
   }
 }
 
-// Pointer position in proxy pixels.
+// Pointer position in image pixels.
 function at(event) {
-  const canvas = $("light-picker");
-  const box = canvas.getBoundingClientRect();
-  const x = ((event.clientX - box.left) * canvas.width) / box.width;
-  const y = ((event.clientY - box.top) * canvas.height) / box.height;
-  return [Math.min(canvas.width - 1, Math.max(0, Math.floor(x))), Math.min(canvas.height - 1, Math.max(0, Math.floor(y)))];
+  const [width, height] = imageSize();
+  const box = $("light-picker").getBoundingClientRect();
+  const x = ((event.clientX - box.left) * width) / box.width;
+  const y = ((event.clientY - box.top) * height) / box.height;
+  return [Math.min(width - 1, Math.max(0, Math.floor(x))), Math.min(height - 1, Math.max(0, Math.floor(y)))];
 }
 
+// A rectangle in image pixels; a click (a drag of under 2 display pixels) is the square around it.
 function rectOf(x0, y0, x1, y1) {
-  const canvas = $("light-picker");
-  if (Math.abs(x1 - x0) < 2 && Math.abs(y1 - y0) < 2) [x0, y0, x1, y1] = [x0 - CLICK, y0 - CLICK, x0 + CLICK, y0 + CLICK];
+  const [width, height] = imageSize();
+  const near = (2 * width) / Math.max(1, $("light-picker").getBoundingClientRect().width);
+  if (Math.abs(x1 - x0) < near && Math.abs(y1 - y0) < near) [x0, y0, x1, y1] = [x0 - CLICK, y0 - CLICK, x0 + CLICK, y0 + CLICK];
   const x = Math.max(0, Math.min(x0, x1));
   const y = Math.max(0, Math.min(y0, y1));
-  return { x, y, w: Math.min(canvas.width, Math.max(x0, x1) + 1) - x, h: Math.min(canvas.height, Math.max(y0, y1) + 1) - y };
+  return { x, y, w: Math.min(width, Math.max(x0, x1) + 1) - x, h: Math.min(height, Math.max(y0, y1) + 1) - y };
 }
 
 // The reading's r,g,b becomes the old light, set as a user would set it.
@@ -141,12 +130,13 @@ function describe(reading) {
 }
 
 async function measure(how, outline) {
-  const file = installed.image();
-  if (!file) throw new ServiceError("Open an image first: its light is measured on it");
-  await ensurePicker(file);
+  const image = installed.image();
+  if (!image) throw new ServiceError("Open an image first: its light is measured on it");
   const params = { how, space: value("space", "lin_rec709") };
   if (value("input-space")) params.input_space = value("input-space");
-  const { data: reading } = await call("POST", "/v1/light", { params, body: picker.proxy, label: "Measuring the light" });
+  const path = `/v1/images/${image.id}/light`;
+  const { data: reading } = await call("GET", path, { params, label: "Measuring the light" });
+  picker.image = image.id;
   picker.outline = reading.source === "chart" ? { corners: reading.details.corners } : outline;
   draw();
   const line = $("light-reading");
@@ -172,9 +162,10 @@ async function guarded(work) {
 function wire() {
   const canvas = $("light-picker");
   canvas.addEventListener("pointerdown", (e) => {
-    if (!picker.bitmap) return;
+    if (!installed.image() || !imageSize()) return;
     canvas.setPointerCapture(e.pointerId);
     const [x, y] = at(e);
+    picker.image = installed.image().id;
     picker.drag = { x0: x, y0: y, ...rectOf(x, y, x, y) };
     draw();
   });
@@ -193,36 +184,20 @@ function wire() {
   });
   $("find-chart").addEventListener("click", () => guarded(() => measure("chart", null)));
   $("estimate-light").addEventListener("click", () => guarded(() => measure("estimate", null)));
-  for (const id of ["layer", "input-space", "exposure"]) {
-    $(id)?.addEventListener($(id).tagName === "SELECT" ? "change" : "input", () => {
-      picker.key = "";
-      picker.failed = null;
-    });
-  }
-}
-
-// A new image (or layer) is drawn for the eyedropper once it is loaded.
-function watch() {
-  const file = installed.image();
-  const stale = file !== picker.file || picker.key === "";
-  if (file && stale && file !== picker.failed && !picker.loading) {
-    picker.loading = guarded(async () => {
-      try {
-        await ensurePicker(file);
-      } catch (error) {
-        picker.failed = file;
-        throw error;
-      }
-      say("Click or drag on a neutral surface, or find the chart, to set the old light.");
-    }).finally(() => (picker.loading = null));
-  }
 }
 
 const installed = { image: () => null };
+
+// app.js calls this after each frame that drew the original: the outline follows its size.
+export function originalDrawn() {
+  draw();
+  if (installed.image() && $("light-reading").textContent.startsWith("Open an image")) {
+    say("Click or drag on a neutral surface, or find the chart, to set the old light.");
+  }
+}
 
 export function installLight(image) {
   installed.image = image;
   build();
   wire();
-  setInterval(watch, POLL_MS);
 }
