@@ -297,23 +297,10 @@ def test_the_command_line_gives_the_apis_outcome(case, capsys, exr, tmp_path):
         assert [line for line in err.splitlines() if "warning" in line] == [f"relight: warning: {t}" for t in texts]
 
 
-def study_cases() -> list[tuple[str, str, str, str]]:
-    """The quick hard-light study's cases a command line takes as text (names, CCTs, r,g,b), light -> D65."""
-    from relight.bench import hard_lights
-
-    ws = relight.working_space("lin_rec709")
-    texts = [
-        light if isinstance(light, str) else ",".join(repr(float(v)) for v in light)
-        for lights in hard_lights.light_classes(ws, quick=True).values()
-        for light in lights.values()
-        if isinstance(light, (str, tuple))
-    ]
-    methods = [m.name for m in relight.list_methods() if m.name not in hard_lights.SLOW]
-    return [(text, "D65", "lin_rec709", m) for text in texts for m in methods]
-
-
 def test_every_text_case_of_the_study_has_the_apis_outcome_on_the_command_line(capsys, exr, tmp_path):
-    cases = study_cases()
+    from relight.bench.hard_lights import text_cases
+
+    cases = text_cases()
     assert len(cases) > 100
     for source, target, space, method in cases:
         kind, texts = api_outcome(source, target, space, method)

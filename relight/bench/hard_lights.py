@@ -187,6 +187,21 @@ def study_pair(method: str, label: str, light, space: str, gain) -> dict:
     return row
 
 
+def text_cases(space: str = "lin_rec709") -> list[tuple[str, str, str, str]]:
+    """The quick study's cases that a command line or the service takes as text (names, CCTs, r,g,b), each
+    light to D65 with every method but :data:`SLOW`: ``(light, "D65", space, method)``."""
+    import relight
+
+    texts = [
+        light if isinstance(light, str) else ",".join(repr(float(v)) for v in light)
+        for lights in light_classes(relight.working_space(space), quick=True).values()
+        for light in lights.values()
+        if isinstance(light, (str, tuple))
+    ]
+    methods = [m.name for m in relight.list_methods() if m.name not in SLOW]
+    return [(text, "D65", space, m) for text in texts for m in methods]
+
+
 def run(quick: bool = False, log=print) -> dict:
     """The study: rows per (method, light class, space) with :data:`COUNTS`, and the totals per method and class."""
     import relight
@@ -195,7 +210,8 @@ def run(quick: bool = False, log=print) -> dict:
 
     t0 = time.perf_counter()
     spaces = QUICK_SPACES if quick else SPACES
-    methods = [m.name for m in relight.list_methods() if not (quick and m.name in SLOW)]
+    # a per-plate fit (chart-fit) needs a chart in an image: it has no plan for lights alone
+    methods = [m.name for m in relight.list_methods() if m.needs != "chart" and not (quick and m.name in SLOW)]
     rows = []
     for space in spaces:
         ws = working_space(space)

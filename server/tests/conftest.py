@@ -206,3 +206,34 @@ def costly_server(tmp_path_factory):
     s = Server(tmp_path_factory.mktemp("costly") / "tmp", *COSTLY)
     yield s
     s.stop()
+
+
+def asgi_request(app, method="GET", path="/", query: str = "", headers=(), client="127.0.0.1"):
+    """One request to the ASGI ``app``, answered in this process (no server, no socket): ``(status, headers,
+    body)``. ``headers`` are (name, value) strings."""
+    import asyncio
+
+    sent = []
+
+    async def receive():
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(message):
+        sent.append(message)
+
+    scope = {
+        "type": "http",
+        "http_version": "1.1",
+        "method": method,
+        "path": path,
+        "raw_path": path.encode(),
+        "query_string": query.encode(),
+        "headers": [(k.lower().encode(), v.encode()) for k, v in headers],
+        "scheme": "http",
+        "server": ("127.0.0.1", 8000),
+        "client": (client, 5000),
+        "root_path": "",
+    }
+    asyncio.run(app(scope, receive, send))
+    answer = {k.decode(): v.decode() for k, v in sent[0].get("headers", [])}
+    return sent[0]["status"], answer, b"".join(m.get("body", b"") for m in sent if m["type"] == "http.response.body")

@@ -71,24 +71,15 @@ def test_the_relight_endpoint_refuses_and_warns_as_the_api_does(server, tmp_path
 
 
 def test_every_text_case_of_the_study_has_the_apis_outcome_on_the_service(server):
-    import relight
-    from relight.bench import hard_lights
+    from relight.bench.hard_lights import text_cases
 
-    ws = relight.working_space("lin_rec709")
-    texts = [
-        light if isinstance(light, str) else ",".join(repr(float(v)) for v in light)
-        for lights in hard_lights.light_classes(ws, quick=True).values()
-        for light in lights.values()
-        if isinstance(light, (str, tuple))
-    ]
-    methods = [m.name for m in relight.list_methods() if m.name not in hard_lights.SLOW]
-    for text in texts:
-        for method in methods:
-            case = (text, "D65", "lin_rec709", method)
-            kind, expected = api_outcome(*case)
-            code, _, body = server.get(f"/v1/plan?{query(*case)}")
-            doc = json.loads(body)
-            if kind == "refused":  # in the service's words: query parameters, not flags
-                assert code == 400 and doc["detail"] == http_wording(expected[0]), (case, doc)
-            else:
-                assert code == 200 and doc["warnings"] == expected, (case, doc)
+    cases = text_cases()
+    assert len(cases) > 100
+    for case in cases:
+        kind, expected = api_outcome(*case)
+        code, _, body = server.get(f"/v1/plan?{query(*case)}")
+        doc = json.loads(body)
+        if kind == "refused":  # in the service's words: query parameters, not flags
+            assert code == 400 and doc["detail"] == http_wording(expected[0]), (case, doc)
+        else:
+            assert code == 200 and doc["warnings"] == expected, (case, doc)

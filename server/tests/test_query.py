@@ -13,7 +13,6 @@ import pytest
 
 pytest.importorskip("fastapi")
 
-import asyncio
 import urllib.parse
 
 from fastapi import FastAPI
@@ -87,30 +86,10 @@ def _echo_app() -> FastAPI:
 
 def get(app, path: str, params: dict) -> tuple[int, dict]:
     """GET ``path?params`` from the ASGI ``app`` in this process: (status, JSON body)."""
-    sent = []
+    from .conftest import asgi_request
 
-    async def receive():
-        return {"type": "http.request", "body": b"", "more_body": False}
-
-    async def send(message):
-        sent.append(message)
-
-    scope = {
-        "type": "http",
-        "http_version": "1.1",
-        "method": "GET",
-        "path": path,
-        "raw_path": path.encode(),
-        "query_string": urllib.parse.urlencode(params).encode(),
-        "headers": [(b"host", b"test")],
-        "scheme": "http",
-        "server": ("test", 80),
-        "client": ("127.0.0.1", 1),
-        "root_path": "",
-    }
-    asyncio.run(app(scope, receive, send))
-    body = b"".join(m.get("body", b"") for m in sent if m["type"] == "http.response.body")
-    return sent[0]["status"], json.loads(body)
+    status, _, body = asgi_request(app, "GET", path, urllib.parse.urlencode(params), [("Host", "test")])
+    return status, json.loads(body)
 
 
 def test_the_dependency_gives_the_fields_values_and_builds_the_checked_request():

@@ -179,29 +179,9 @@ def test_a_client_past_its_places_or_its_cpu_seconds_is_refused_and_others_are_n
 
 def call(app, method="GET", path="/v1/methods", headers=(), client="127.0.0.1"):
     """(status, headers) of one request to the ASGI ``app``, answered in this process."""
-    sent = []
+    from .conftest import asgi_request
 
-    async def receive():
-        return {"type": "http.request", "body": b"", "more_body": False}
-
-    async def send(message):
-        sent.append(message)
-
-    scope = {
-        "type": "http",
-        "http_version": "1.1",
-        "method": method,
-        "path": path,
-        "raw_path": path.encode(),
-        "query_string": b"",
-        "headers": [(k.lower().encode(), v.encode()) for k, v in headers],
-        "scheme": "http",
-        "server": ("127.0.0.1", 8000),
-        "client": (client, 5000),
-        "root_path": "",
-    }
-    asyncio.run(app(scope, receive, send))
-    return sent[0]["status"], {k.decode(): v.decode() for k, v in sent[0].get("headers", [])}
+    return asgi_request(app, method, path, "", headers, client)[:2]
 
 
 async def ok(scope, receive, send):
