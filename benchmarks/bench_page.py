@@ -16,7 +16,7 @@ showing it:
 - times one panel's shader pass alone (`relightPage.timePass`: draw, wait) at the panel's size and at
   the proxy's full 2 MP.
 
-Timings on SwiftShader on a loaded 2-core machine are what they are: the ratios between methods, measured
+Timings on SwiftShader on a 2-core machine (often shared) are what they are: the ratios between methods, measured
 in the same run, are the result; the absolute numbers say what this machine does.
 """
 
@@ -164,7 +164,7 @@ def table(results: dict, moves: int, proxy_shape, load=(0.0, 0.0)) -> str:
     head = (
         "# The web page's frame times (`benchmarks/bench_page.py`)\n\n"
         "Written by `python benchmarks/bench_page.py` (this file is its output). Headless Chromium with WebGL2 on "
-        "**SwiftShader** (the CPU draws: no GPU) on a **loaded 2-core machine**, 1280×800 at devicePixelRatio 1, "
+        "**SwiftShader** (the CPU draws: no GPU) on a **2-core machine** (its load below), 1280×800 at devicePixelRatio 1, "
         f"a {proxy_shape[1]}×{proxy_shape[0]} (2 MP) half-float proxy texture, every panel, the wipe and the "
         f"ΔE00 map showing the method; the exposure slider dragged with the mouse ({moves} moves a method, in "
         "four drags, in the order classical, bilinear, bilinear, classical, twice). The ratios "

@@ -2,9 +2,10 @@
 
 A one-file apply with a shipped matrix (bilinear, the default config's spaces) must not import
 colour-science, scipy, numba or OpenCV at all: each costs more start-up than the frame's own work
-(docs/benchmarks.md). Checked by the modules present in a fresh process, never by time. numba's cache
-(``cache=True`` kernels) goes to a user folder, never beside the package's modules, where an editable
-install would shadow it.
+(docs/benchmarks.md); nor fileseq, whose parser (30 ms to import) only a pattern or --frames needs.
+Checked by the modules present in a fresh process, never by time. numba's cache (``cache=True``
+kernels) goes to a user folder, never beside the package's modules, where an editable install would
+shadow it.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import OpenImageIO as oiio
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAZY = ("colour", "scipy", "numba", "cv2", "matplotlib", "moderngl")
+LAZY = ("colour", "scipy", "numba", "cv2", "matplotlib", "moderngl", "fileseq")
 
 APPLY = r"""
 import json, sys

@@ -22,7 +22,6 @@ from concurrent.futures import Future
 from dataclasses import dataclass
 
 from relight.batch.manifest import checksum_soon, file_checksum, params_digest
-from relight.batch.pool import WorkerPool, thread_environment
 from relight.errors import (
     OutputExists,
     RelightError,
@@ -122,6 +121,8 @@ def _planner(job: Job) -> Planner:
 def set_threads(threads: int) -> None:
     """Give this process ``threads`` threads for numba and OpenImageIO (a Dask worker; the pool's workers are
     set up by :class:`relight.batch.pool.WorkerPool`)."""
+    from relight.batch.pool import thread_environment
+
     os.environ.update(thread_environment(threads))
     if "numba" in sys.modules:  # only if something loaded it before the first frame
         import numba
@@ -254,6 +255,8 @@ class LocalPool:
 
     def __init__(self, jobs: int, threads: int, compiled: bool = False):
         # each worker imports once, then takes frame after frame
+        from relight.batch.pool import WorkerPool  # multiprocessing: only for --jobs, not a one-file apply
+
         self.pool = WorkerPool(jobs, threads=threads, initializer=prepare_worker, initargs=(compiled,))
         self.window = 2 * jobs
 
@@ -289,6 +292,8 @@ class DaskCluster:
                 f"--scheduler {scheduler} needs Dask distributed, which is not installed: pip install 'relight[dask]'"
             ) from None
         import logging
+
+        from relight.batch.pool import thread_environment
 
         self.cluster = None
         try:

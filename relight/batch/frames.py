@@ -17,13 +17,11 @@ import os
 import re
 from dataclasses import dataclass, field
 
-import fileseq
-
 from relight.errors import UsageError
 from relight.files.task import Task
 
-_PAD_STYLE = fileseq.PAD_STYLE_HASH1  # '#' is one digit: '####' pads to 4, as studio tools write it
 _MAX_FRAMES = 10_000_000  # a range beyond this is a typing mistake, not a shot
+# fileseq is imported where a pattern or a range is read: its parser costs a one-file apply 30 ms to import
 
 
 def parse_frames(text: str) -> list[int]:
@@ -36,6 +34,8 @@ def parse_frames(text: str) -> list[int]:
     >>> parse_frames("-2-1")
     [-2, -1, 0, 1]
     """
+    import fileseq
+
     example = "expected e.g. 1001-1100, 1001-1100x2, 1,5,7-9 or -2-9"
     if not text or not text.strip():
         raise UsageError(f"bad --frames {text!r}: {example}")
@@ -69,8 +69,12 @@ class FramePattern:
         if os.path.isfile(path):
             return None
         folder, name = os.path.split(path)
-        try:
-            seq = fileseq.FileSequence(name, pad_style=_PAD_STYLE, allow_subframes=False)
+        if not any(c in name for c in "#@%$<"):  # every padding fileseq reads has one: #, @, %04d, $F4, <UDIM>
+            return None
+        import fileseq
+
+        try:  # PAD_STYLE_HASH1: '#' is one digit, '####' pads to 4, as studio tools write it
+            seq = fileseq.FileSequence(name, pad_style=fileseq.PAD_STYLE_HASH1, allow_subframes=False)
         except (fileseq.ParseException, ValueError):
             return None
         token = seq.padding()
@@ -156,6 +160,8 @@ def expand(inputs: list[str], output: str, frames: str | None = None) -> Expansi
             raise UsageError(f"{text}: no files match this frame pattern (give --frames to name them)")
         left = sorted(set(on_disk) - set(numbers))
         if left:
+            import fileseq
+
             frame_set = fileseq.FrameSet(left).frange
             notes.append(f"{len(left)} not in --frames: {frame_set}")
         odd = pattern.other_padding()

@@ -21,7 +21,6 @@ Workers are spawned, never forked: the parent may run OpenImageIO's or numba's t
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import signal
 import threading
@@ -45,6 +44,13 @@ def cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:
         return os.cpu_count() or 1
+
+
+def _spawn():
+    """multiprocessing's spawn context (imported here: a one-file apply, which asks only cores(), need not)."""
+    import multiprocessing
+
+    return multiprocessing.get_context("spawn")
 
 
 def thread_environment(threads: int) -> dict:
@@ -214,7 +220,7 @@ class WorkerPool:
             max_tasks=max_tasks,
             initializer=_init_worker,
             initargs=(os.getpid(), self.threads, memory_mb, initializer, tuple(initargs)),
-            context=multiprocessing.get_context("spawn"),
+            context=_spawn(),
         )
         self._lock = threading.RLock()
         self._pebble = self._new_pebble()
@@ -315,6 +321,8 @@ class WorkerPool:
 
     def pids(self) -> list[int]:
         """The worker processes alive now."""
+        import multiprocessing
+
         from pebble.pool.process import WORKERS_NAME
 
         return [p.pid for p in multiprocessing.active_children() if p.name == WORKERS_NAME and p.pid]
