@@ -126,20 +126,21 @@ def measure(driver, method: str, moves: int, passes: int) -> dict:
         chain.move_by_offset(3 if (k // 20) % 2 == 0 else -3, 0)
     chain.release().perform()
     settle(driver)
-    frames, requests = driver.execute_script(
-        "return [performance.getEntriesByName('relight-frame').map((e) => e.duration),"
+    frames, waits, requests = driver.execute_script(
+        "const m = performance.getEntriesByName('relight-frame');"
+        "return [m.map((e) => e.duration), m.map((e) => e.detail.gpu_wait),"
         " performance.getEntriesByType('resource').length]"
     )
     size = driver.execute_script("const c = document.getElementById('panel-0'); return [c.width, c.height]")
     timed = "return relightPage.timePass(0, arguments[0], arguments[1], arguments[2])"
     panel = driver.execute_script(timed, *size, passes + 1)[1:]  # the first warms up
     full = driver.execute_script(timed, *PROXY, passes + 1)[1:]
-    return {"frames": np.array(frames), "requests": requests, "panel": np.array(panel), "full": np.array(full),
-            "size": size}  # fmt: skip
+    return {"frames": np.array(frames), "waits": np.array(waits), "requests": requests, "panel": np.array(panel),
+            "full": np.array(full), "size": size}  # fmt: skip
 
 
 def pooled(runs: list[dict]) -> dict:
-    out = {k: np.concatenate([r[k] for r in runs]) for k in ("frames", "panel", "full")}
+    out = {k: np.concatenate([r[k] for r in runs]) for k in ("frames", "waits", "panel", "full")}
     return {**out, "requests": sum(r["requests"] for r in runs), "size": runs[0]["size"]}
 
 
@@ -153,6 +154,8 @@ def table(results: dict, moves: int, proxy_shape, load=(0.0, 0.0)) -> str:
         f"| {p(b['frames'], 50) / p(c['frames'], 50):.2f} |",
         f"| `relight-frame` p95, ms | {p(c['frames'], 95):.1f} | {p(b['frames'], 95):.1f} "
         f"| {p(b['frames'], 95) / p(c['frames'], 95):.2f} |",
+        f"| of which the wait for the GPU (every view's commands sent to the end), p50, ms | {p(c['waits'], 50):.1f} "
+        f"| {p(b['waits'], 50):.1f} | {p(b['waits'], 50) / p(c['waits'], 50):.2f} |",
         f"| frames measured during the drag | {len(c['frames'])} | {len(b['frames'])} | |",
         f"| requests sent during the drag | {c['requests']} | {b['requests']} | |",
         f"| one panel's pass ({c['size'][0]}×{c['size'][1]}), median ms | {p(c['panel'], 50):.2f} "
@@ -164,10 +167,10 @@ def table(results: dict, moves: int, proxy_shape, load=(0.0, 0.0)) -> str:
     head = (
         "# The web page's frame times (`benchmarks/bench_page.py`)\n\n"
         "Written by `python benchmarks/bench_page.py` (this file is its output). Headless Chromium with WebGL2 on "
-        "**SwiftShader** (the CPU draws: no GPU) on a **2-core machine** (its load below), 1280×800 at devicePixelRatio 1, "
-        f"a {proxy_shape[1]}×{proxy_shape[0]} (2 MP) half-float proxy texture, every panel, the wipe and the "
-        f"ΔE00 map showing the method; the exposure slider dragged with the mouse ({moves} moves a method, in "
-        "four drags, in the order classical, bilinear, bilinear, classical, twice). The ratios "
+        "**SwiftShader** (the CPU draws: no GPU) on a **2-core machine** (its load below), 1280×800 at "
+        f"devicePixelRatio 1, a {proxy_shape[1]}×{proxy_shape[0]} (2 MP) half-float proxy texture, every panel, "
+        f"the wipe and the ΔE00 map showing the method; the exposure slider dragged with the mouse ({moves} moves "
+        "a method, in four drags, in the order classical, bilinear, bilinear, classical, twice). The ratios "
         "are the result; absolute times are this machine's. The paper's section 6 measured 170 frames a second "
         "for classical and 160 for bilinear on its GPU: a ratio of 1.06.\n\n"
         "Targets (issue 24): `relight-frame` p95 ≤ 33 ms at a 2 MP proxy, bilinear ≤ 1.1 × classical, no request "

@@ -643,8 +643,11 @@ def test_dragging_a_slider_asks_the_service_for_nothing(driver, server):
     settle(driver)
     sent = driver.execute_script("return [window.sent, performance.getEntriesByType('resource').length]")
     assert sent == [[], 0]  # not one request, let alone one with pixels
-    durations = driver.execute_script("return performance.getEntriesByName('relight-frame').map((e) => e.duration)")
-    assert len(durations) - frames >= 12  # redrawn while dragging, each redraw measured
+    measures = driver.execute_script(
+        "return performance.getEntriesByName('relight-frame').map((e) => [e.duration, e.detail.gpu_wait])"
+    )
+    assert len(measures) - frames >= 12  # redrawn while dragging, each redraw measured
+    assert all(0 <= wait <= duration for duration, wait in measures)  # the GPU's part of the frame, said in it
     # a light dragged: a plan or two (no pixels either way), asked once the slider rests
     set_control(driver, "to-kind", "cct")
     settle(driver)

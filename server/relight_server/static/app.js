@@ -336,11 +336,13 @@ function drawAll() {
     }
     $("delta").dataset.query = JSON.stringify(delta.query);
   }
+  const queued = performance.now(); // every view's commands sent: what follows is the wait for the GPU
   for (const gpu of drawn) gpu.finish();
   state.drawn += 1;
   document.body.dataset.frames = String(state.drawn);
   if (start !== null && drawn.length) {
-    performance.measure("relight-frame", { start, end: performance.now(), detail: { panels: drawn.length } });
+    const end = performance.now();
+    performance.measure("relight-frame", { start, end, detail: { panels: drawn.length, gpu_wait: end - queued } });
     performance.clearMarks("relight-input");
   }
 }
