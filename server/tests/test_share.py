@@ -232,7 +232,9 @@ def test_wrong_keys_from_an_address_wait_longer_and_longer_and_others_do_not():
     assert page == [401] * 6 and call(app, headers=right, client="10.0.0.3")[0] == 200
     backoff = Backoff(free=0)
     waits = [backoff.failed("x") for _ in range(8)]
-    assert waits == sorted(waits) and waits[1] > 1.5 * waits[0] and waits[-1] <= 60
+    # never shorter (to the clock's progress between two calls), doubling, then capped at 60 s
+    assert all(b > a - 0.01 for a, b in zip(waits, waits[1:])) and waits[1] > 1.5 * waits[0]
+    assert max(waits) <= 60 and waits[-1] > 59
 
 
 def test_a_refused_request_is_counted_under_its_route_and_head_is_get():
