@@ -5,6 +5,7 @@ route of a refused request. The end-to-end checks are in test_costly.py."""
 from __future__ import annotations
 
 import asyncio
+import itertools
 import types
 
 import numpy as np
@@ -233,7 +234,7 @@ def test_wrong_keys_from_an_address_wait_longer_and_longer_and_others_do_not():
     backoff = Backoff(free=0)
     waits = [backoff.failed("x") for _ in range(8)]
     # never shorter (to the clock's progress between two calls), doubling, then capped at 60 s
-    assert all(b > a - 0.01 for a, b in zip(waits, waits[1:])) and waits[1] > 1.5 * waits[0]
+    assert all(b > a - 0.01 for a, b in itertools.pairwise(waits)) and waits[1] > 1.5 * waits[0]
     assert max(waits) <= 60 and waits[-1] > 59
 
 
