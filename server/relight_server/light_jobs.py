@@ -34,10 +34,11 @@ def _check(src: str, expected_format: str) -> None:
         )
 
 
-def _measure(src: str, how: str, space: str, input_space: str | None, config: str | None):
+def _measure(src: str, how: str, space: str, input_space: str | None, config: str | None, part=None, layer=None):
     from relight.files.plate import plate_light  # the reader `relight light` uses
 
-    reading, pixels = plate_light(src, how, space=space, input_space=input_space, config=config)
+    reading, pixels = plate_light(src, how, space=space, input_space=input_space, config=config, part=part,
+                                  layer=layer)  # fmt: skip
     return reading, pixels.shape
 
 
@@ -49,11 +50,14 @@ def reading_json(reading, src: str) -> dict:
 
 
 @jobs._typed
-def light_job(src: str, expected_format: str, how: str, space: str, input_space: str | None) -> dict:
-    """The light of the upload: the reading's JSON plus the image's ``width`` and ``height`` (the pixels the
-    coordinates of a region or of the chart's corners are in)."""
+def light_job(
+    src: str, expected_format: str, how: str, space: str, input_space: str | None, part=None, layer=None
+) -> dict:
+    """The light of the upload (of its part ``part`` and colour layer ``layer``; None: the first with
+    colour): the reading's JSON plus the image's ``width`` and ``height`` (the pixels the coordinates of a
+    region or of the chart's corners are in)."""
     _check(src, expected_format)
-    reading, shape = _measure(src, how, space, input_space, None)
+    reading, shape = _measure(src, how, space, input_space, None, part, layer)
     return {"width": int(shape[1]), "height": int(shape[0]), "space": space, **reading_json(reading, src)}
 
 

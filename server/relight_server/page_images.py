@@ -130,8 +130,9 @@ async def get_proxy(
 @router.get(
     "/v1/images/{image_id}/light",
     summary="A kept image's light: from a ColorChecker, a neutral region or the image's statistics",
-    description="What `POST /v1/light` answers for the same image, measured on the kept copy (its first part "
-    "with colour, at full resolution: a region and the chart's corners are in its data window's pixels).",
+    description="What `POST /v1/light` answers for the same image, measured on the kept copy at full "
+    "resolution: on `part` and its colour `layer` when given (the page's chosen layer), else on the first part "
+    "with colour; a region and the chart's corners are in that part's data window's pixels.",
     responses=openapi_responses("not-found", *light_api.LIGHT_ERRORS),
 )
 async def image_light(
@@ -140,12 +141,14 @@ async def image_light(
     how: light_api.How = "chart",
     space: light_api.Space = "lin_rec709",
     input_space: light_api.InputSpace = None,
+    part: Annotated[int | None, Query(ge=0, le=1000, description="the part (default: the first with colour)")] = None,
+    layer: Annotated[str | None, Query(max_length=200, description="its colour layer's prefix (`diffuse.`)")] = None,
 ) -> dict:
     service = page._service(request)
     deadline = time.monotonic() + service.limits.timeout_s
     await page._in_thread(light_api.check_light_params, how, space, input_space)
     with service.workers.admit(), store(request).use(image_id) as entry:
-        args = (entry.path, entry.format, how, space, input_space)
+        args = (entry.path, entry.format, how, space, input_space, part, layer)
         return await service.workers.run(light_jobs.light_job, *args, deadline=deadline)
 
 

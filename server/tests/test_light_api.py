@@ -111,6 +111,8 @@ def test_the_light_of_a_kept_image_is_the_uploads_without_its_pixels(keeping_ser
         np.testing.assert_allclose(kept["rgb"], upload["rgb"], rtol=1e-9)
         assert kept["source"] == upload["source"] and (kept["width"], kept["height"]) == (720, 405)
     _problem(server.get(f"/v1/images/{'0' * 64}/light?how=chart"), 404, "not-found")
+    _problem(server.get(f"/v1/images/{image}/light?how=chart&part=3"), 400, "bad-parameter")
+    _problem(server.get(f"/v1/images/{image}/light?how=chart&layer=diffuse."), 400, "bad-parameter")
     _problem(server.get(f"/v1/images/{image}/light?how=region:700,400,50,50"), 422, "light-not-measured")
     _problem(server.get(f"/v1/images/{image}/light?how=somewhere"), 400, "bad-parameter")
 
@@ -166,3 +168,24 @@ def test_chart_fit_through_the_service_relights_the_chart_onto_its_reference(ser
     doc = _problem(server.post("/v1/relight?from=D65&to=A&method=chart-fit", data), 400, "bad-parameter")
     assert "needs a chart" in doc["detail"]
     assert server.private_files() == []
+
+
+def test_the_light_of_a_kept_image_is_read_from_the_layer_asked_for(keeping_server, plates, tmp_path):
+    """The page measures the layer it shows: a chart in the ``diffuse.`` layer of a file whose plain R, G, B
+    hold none is found there, and only there."""
+    plate, _, _ = plates
+    h, w = plate.pixels.shape[:2]
+    spec = oiio.ImageSpec(w, h, 6, "half")
+    spec.channelnames = ("R", "G", "B", "diffuse.R", "diffuse.G", "diffuse.B")
+    path = tmp_path / "layers.exr"
+    out = oiio.ImageOutput.create(str(path))
+    pixels = np.concatenate([np.full_like(plate.pixels, 0.18), plate.pixels], axis=-1)
+    assert out.open(str(path), spec) and out.write_image(np.ascontiguousarray(pixels, dtype=np.float32))
+    out.close()
+    code, _, body = keeping_server.post("/v1/images", path.read_bytes())
+    assert code == 200, body
+    image = json.loads(body)["id"]
+    _problem(keeping_server.get(f"/v1/images/{image}/light?how=chart&part=0&layer="), 422, "light-not-measured")
+    code, _, body = keeping_server.get(f"/v1/images/{image}/light?how=chart&part=0&layer=diffuse.")
+    assert code == 200, body
+    assert angle_deg(json.loads(body)["rgb"], plate.light_rgb) < 1.0

@@ -51,11 +51,15 @@ function say(text, bad = false) {
   line.classList.toggle("light-error", bad);
 }
 
-// The size of the image the service measures: its first part with colour, whose data window a region's and
-// the chart's coordinates are in.
+// The part and layer shown (the page's layer menu: "part|layer"): what the service measures.
+function shownLayer() {
+  const [part, layer] = value("layer", "0|").split("|");
+  return { part: Number(part), layer };
+}
+
+// The size of the part measured, whose data window a region's and the chart's coordinates are in.
 function imageSize() {
-  const parts = installed.image()?.info?.parts || [];
-  const part = parts.find((p) => p.layers && p.layers.length) || parts[0];
+  const part = (installed.image()?.info?.parts || [])[shownLayer().part];
   return part ? [part.width, part.height] : null;
 }
 
@@ -132,7 +136,7 @@ function describe(reading) {
 async function measure(how, outline) {
   const image = installed.image();
   if (!image) throw new ServiceError("Open an image first: its light is measured on it");
-  const params = { how, space: value("space", "lin_rec709") };
+  const params = { how, space: value("space", "lin_rec709"), ...shownLayer() };
   if (value("input-space")) params.input_space = value("input-space");
   const path = `/v1/images/${image.id}/light`;
   const { data: reading } = await call("GET", path, { params, label: "Measuring the light" });
