@@ -60,6 +60,24 @@ def test_light_summary_region_and_estimate(plate):
     assert res.returncode == 0 and "estimate:white-patch" in res.stdout and "confidence" in res.stdout
 
 
+def test_light_of_a_layer(plate, tmp_path):
+    """--part and --layer read another colour layer: a chart in ``diffuse.`` beside plain grey R, G, B."""
+    _, truth = plate
+    spec = oiio.ImageSpec(truth.pixels.shape[1], truth.pixels.shape[0], 6, "half")
+    spec.channelnames = ("R", "G", "B", "diffuse.R", "diffuse.G", "diffuse.B")
+    path = tmp_path / "layers.exr"
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec)
+    assert out.write_image(np.concatenate([np.full_like(truth.pixels, 0.18), truth.pixels], axis=-1))
+    out.close()
+    assert run("light", str(path), "--chart").returncode == 1  # the plain R, G, B: no chart
+    res = run("light", str(path), "--chart", "--json", "--part", "0", "--layer", "diffuse.")
+    assert res.returncode == 0, res.stderr
+    assert angle_deg(json.loads(res.stdout)["rgb"], truth.light_rgb) < 0.5
+    res = run("light", str(path), "--chart", "--layer", "specular.")
+    assert res.returncode == 2 and "no colour layer 'specular.'" in res.stderr and "'diffuse.'" in res.stderr
+
+
 @pytest.mark.parametrize(
     ("args", "code", "message"),
     [

@@ -107,7 +107,8 @@ def cmd_light(args) -> int:
     how = how_of(args)
     if args.sheet and os.path.exists(args.sheet) and not args.overwrite:
         raise OutputExists(f"{args.sheet}: exists; pass --overwrite to replace it")
-    reading, pixels = plate_light(args.input, how, space=args.space, input_space=args.input_space, config=args.config)
+    reading, pixels = plate_light(args.input, how, space=args.space, input_space=args.input_space, config=args.config,
+                                  part=args.part, layer=args.layer)  # fmt: skip
     if args.json:
         print(json.dumps({"image": safe_text(args.input), "space": args.space, **reading.to_json()}))
     else:

@@ -176,6 +176,8 @@ def _light(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --sheet")
     p.add_argument("--space", default="lin_rec709", help="working space of the light (default lin_rec709)")
     p.add_argument("--input-space", help="the file's colour space (default: from its metadata)")
+    p.add_argument("--part", type=int, metavar="N", help="the part (subimage) to read (default: the first with colour)")
+    p.add_argument("--layer", metavar="PREFIX", help="its colour layer (diffuse.; '' for the plain R, G, B)")
     p.add_argument("--config", help=CONFIG_HELP)
     p.set_defaults(run=cmd_light)
 
