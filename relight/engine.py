@@ -190,15 +190,19 @@ def guarded_plan(method, source, target, ctx: Context) -> Plan:
     return dataclasses.replace(plan, warnings=tuple(dict.fromkeys(notes)))
 
 
-def plan_request(request: RelightRequest, *, input_space=None, shape=None, config=None, **options) -> RelightPlan:
+_REQUESTS = object()  # plan_request's input_space when not given: the request's own
+
+
+def plan_request(request: RelightRequest, *, input_space=_REQUESTS, shape=None, config=None, **options) -> RelightPlan:
     """:func:`plan_relight` for a :class:`relight.request.RelightRequest`, for pixels in ``input_space``
-    (default: the request's); ``config``: an OCIO config already loaded, used instead of ``request.config``."""
+    (default: the request's; None: the working space's); ``config``: an OCIO config already loaded, used
+    instead of ``request.config``."""
     return plan_relight(
         request.source,
         request.target,
         space=request.space,
         method=request.method,
-        input_space=input_space if input_space is not None else request.input_space,
+        input_space=request.input_space if input_space is _REQUESTS else input_space,
         coefficients=request.coefficients,
         alpha=request.alpha,
         blend=request.blend,

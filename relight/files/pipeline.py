@@ -240,26 +240,12 @@ class Planner:
         return recipe
 
     def _plan(self, space, reason, shape, path=None) -> Recipe:
-        from relight.engine import plan_relight
+        from relight.engine import plan_request
         from relight.files.metadata import FileSpace
 
-        s = self.settings
         own = space if isinstance(space, FileSpace) else None
-        try:
-            plan = plan_relight(
-                s.source,
-                s.target,
-                space=s.space,
-                method=s.method,
-                input_space=None if own else space,
-                coefficients=s.coefficients,
-                alpha=s.alpha,
-                blend=s.blend,
-                config=self.config,
-                shape=shape,
-                negative=s.negative,
-                chart=getattr(s, "chart", None),  # the plate's chart, for chart-fit
-            )
+        try:  # a file in its own chromaticities is planned in the working space, and converted around it
+            plan = plan_request(self.settings, input_space=None if own else space, config=self.config, shape=shape)
         except UsageError:
             raise
         except ValueError as exc:  # the engine's: an unknown light or method, a light map it cannot read
