@@ -36,9 +36,8 @@ def read_plate(path, *, space: str = "lin_rec709", input_space: str | None = Non
     else:
         names = ", ".join(repr(g) for g in groups) or "none"
         raise UsageError(f"{safe_text(path)}: part {chosen.subimage} has no colour layer {layer!r} (it has {names})")
-    part = chosen
-    pixels = np.ascontiguousarray(part.pixels[..., channels], dtype=np.float32)
-    source, reason = space_of(part.spec, image.format_name, input_space)
+    pixels = np.ascontiguousarray(chosen.pixels[..., channels], dtype=np.float32)
+    source, reason = space_of(chosen.spec, image.format_name, input_space)
     if isinstance(source, FileSpace):
         matrix = ws.xyz_to_rgb @ source.rgb_to_xyz()
     else:
