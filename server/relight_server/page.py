@@ -340,6 +340,6 @@ async def plan(
 
 
 def install(app: FastAPI) -> None:
-    """Add the page (``/``, ``/static/*``) and its endpoints to ``app`` (the GPU's are page_images.py's)."""
+    """Add the page (``/``, ``/static/*``) and its endpoints to ``app`` (app.py adds page_images.py's)."""
     app.include_router(router)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
