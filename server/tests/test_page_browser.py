@@ -456,9 +456,11 @@ def page_proxy(driver, server: PageServer) -> tuple[np.ndarray, dict]:
     return decode(body)[0], json.loads(key)
 
 
-def gpu_read(driver, which, display: str = "linear") -> np.ndarray:
-    """What panel ``which`` shows, drawn by the page into a float target at the proxy's size, read back."""
-    got = driver.execute_script("return relightPage.read(arguments[0], arguments[1])", which, display)
+def gpu_read(driver, which, display: str = "linear", size=None, direct: bool = False) -> np.ndarray:
+    """What panel ``which`` shows, drawn by the page into a float target at the proxy's size (or ``size``:
+    through the view's resampled copy, or ``direct``ly from the proxy), read back."""
+    script = "return relightPage.read(...arguments)"
+    got = driver.execute_script(script, which, display, list(size) if size else None, direct)
     assert got is not None, f"panel {which} is not drawn"
     values = np.frombuffer(base64.b64decode(got["data"]), np.float32)
     return values.reshape(got["height"], got["width"], 4)[..., :3]
@@ -549,6 +551,32 @@ def test_gpu_panels_are_relight_on_the_same_proxy(driver, server):
     assert console(driver) == []
 
 
+def test_a_view_smaller_than_the_proxy_draws_from_its_resampled_copy(driver, server):
+    """A view drawn smaller than the proxy relights a copy resampled once to its size (a texel fetch per
+    pass, not a filtered sample of the whole proxy): it shows what sampling the proxy in the pass shows,
+    for a matrix method and for bilinear's in-shader operators."""
+    load(driver, server)
+    proxy, _ = page_proxy(driver, server)
+    size = (proxy.shape[1] // 3, proxy.shape[0] // 3)
+    set_control(driver, "control-mode", "blend")
+    settle(driver)
+    set_control(driver, "blend", 0.6)
+    set_control(driver, "exposure", 0.7)
+    settle(driver)
+    for method in ("bilinear", "cat:cat16"):
+        set_control(driver, "panel-0-method", method)
+        settle(driver)
+        copy = gpu_read(driver, 0, size=size)
+        direct = gpu_read(driver, 0, size=size, direct=True)
+        assert copy.shape == (size[1], size[0], 3)
+        # the same sample, to the precision of SwiftShader's filtering: far inside a half's rounding (2^-11)
+        assert np.abs(copy - direct).max() <= 2**-14 * np.abs(direct).max(), method
+        # and it is the scene, not a constant: a third of the proxy's relight, on average, by region
+        full = gpu_read(driver, 0)
+        assert abs(copy.mean() - full.mean()) < 0.02 * full.mean() and copy.std() > 0.2 * full.std()
+    assert console(driver) == []
+
+
 def test_per_pixel_panels_are_the_services_and_say_so(driver, server):
     load(driver, server)
     proxy, _ = page_proxy(driver, server)
@@ -566,6 +594,13 @@ def test_per_pixel_panels_are_the_services_and_say_so(driver, server):
     # the service's relit proxy (half floats), shown with the page's exposure
     assert np.allclose(gpu_read(driver, 2), cpu_relight(proxy, query, 1.0), rtol=4e-3, atol=1e-3)
     assert "served" not in driver.find_element(By.ID, "panel-0-figure").get_attribute("class")
+    # a new light is a new relit proxy: the view lets the old one go (each is a proxy's size on the GPU)
+    names = "return relightPage.textureNames(2).filter((n) => n.startsWith('relit:') && !n.endsWith('@'))"
+    relit = driver.execute_script(names)  # (name@ is its resampled copy)
+    set_control(driver, "to-cct", 4500)
+    settle(driver)
+    now = driver.execute_script(names)
+    assert len(relit) == len(now) == 1 and relit != now, (relit, now)
     assert console(driver) == []
 
 

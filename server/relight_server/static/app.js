@@ -230,9 +230,15 @@ async function fetchImageGrid(path, params, label, signal) {
   }
 }
 
-function textures(gpu, source) {
+// The view's textures: the proxy and what its sources show; the service's relit proxies it no longer
+// shows are let go (each is a proxy's size on the GPU).
+function textures(gpu, ...sources) {
   gpu.setTexture("proxy", state.proxy.grid);
-  if (source.grid) gpu.setTexture(source.image, source.grid);
+  const shown = new Set(sources.map((s) => s.image));
+  for (const name of [...gpu.textures.keys()]) {
+    if (name.startsWith("relit:") && !shown.has(name)) gpu.setTexture(name, null);
+  }
+  for (const s of sources) if (s.grid) gpu.setTexture(s.image, s.grid);
 }
 
 // --- drawing ------------------------------------------------------------------------------------------
@@ -317,7 +323,7 @@ function drawAll() {
       drawn.push(gpu);
     }
   }
-  if ($("light-original")?.offsetParent) {  // the eyedropper's original, while its box is open
+  if ($("light-measure")?.open) { // the eyedropper's original, while its box is open (a closed box still lays out)
     const gpu = view("light-original");
     textures(gpu, { image: "proxy" });
     gpu.setTexture("lut", lut?.grid || null);
@@ -328,7 +334,7 @@ function drawAll() {
   const delta = deltaFrame(gain);
   if (delta) {
     const gpu = view("delta", "delta");
-    for (const s of delta.sources) textures(gpu, s);
+    textures(gpu, ...delta.sources);
     const [w, h] = canvasSize($("delta"), state.proxy.grid);
     if (paint(gpu, delta.frame, w, h)) {
       drawn.push(gpu);
@@ -376,7 +382,7 @@ function scheduleStats() {
     const delta = deltaFrame(2 ** Number($("exposure").value));
     if (!delta || !state.proxy) return;
     const gpu = view("delta", "delta");
-    for (const s of delta.sources) textures(gpu, s);
+    textures(gpu, ...delta.sources);
     const [w, h] = canvasSize($("delta"), state.proxy.grid);
     const values = gpu.read({ ...delta.frame, values: true }, w, h);
     const de = new Float32Array(w * h);

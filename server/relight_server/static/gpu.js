@@ -101,6 +101,25 @@ void main() {
 }
 `;
 
+// A view's copy of an image at the view's size (GPUView._resampled): the filtered sample a pass would take,
+// stored with the image's top row first, as the service's grids are.
+const COPY_VERTEX = `#version 300 es
+const vec2 CORNERS[3] = vec2[3](vec2(-1.0, -1.0), vec2(3.0, -1.0), vec2(-1.0, 3.0));
+out vec2 vUv;
+void main() {
+  vec2 p = CORNERS[gl_VertexID];
+  gl_Position = vec4(p, 0.0, 1.0);
+  vUv = 0.5 * (p + 1.0);  // the target's first row is the image's top
+}
+`;
+const COPY_FRAGMENT = `#version 300 es
+precision highp float;
+uniform sampler2D uImage;
+in vec2 vUv;
+out vec4 outColor;
+void main() { outColor = vec4(texture(uImage, vUv).rgb, 1.0); }
+`;
+
 // EXACT (a #define): 1 when the target is the texture's size: a texel fetch, no filtering (cheaper).
 const FETCH = `
 vec3 fetch(sampler2D image) {
@@ -182,44 +201,43 @@ vec3 lab(vec3 xyz) {
   vec3 f = mix((k * t + 16.0) / 116.0, pow(max(t, 0.0), vec3(1.0 / 3.0)), step(vec3(e), t));
   return vec3(116.0 * f.y - 16.0, 500.0 * (f.x - f.y), 200.0 * (f.y - f.z));
 }
-float hue(float b, float a) {
-  if (a == 0.0 && b == 0.0) return 0.0;
-  float h = degrees(atan(b, a));
-  return h < 0.0 ? h + 360.0 : h;
-}
-// CIEDE2000 (Sharma, Wu and Dalal 2005), kL = kC = kH = 1, as colour.delta_E(method="CIE 2000")
+// CIEDE2000 (Sharma, Wu and Dalal 2005), kL = kC = kH = 1, as colour.delta_E(method="CIE 2000"), without
+// hue angles where it can: the mean hue is the direction of the sum of the two hues' unit vectors, its
+// multiples in T by angle addition, and ΔH' = 2√(C'1C'2) sin(Δh'/2) is √(C'1C'2) times the chord between the
+// unit vectors, signed by their cross product: the same function by identities, and cheaper, since
+// SwiftShader pays for every atan, sin and cos and for both sides of each branch. One atan is left, for Δθ's
+// Gaussian in hue. (server/tests/test_page_browser.py checks the map against colour's.)
 float deltaE00(vec3 l1, vec3 l2) {
-  float c1 = length(l1.yz), c2 = length(l2.yz);
-  float cb7 = pow(0.5 * (c1 + c2), 7.0);
+  float cb = 0.5 * (length(l1.yz) + length(l2.yz));
+  float cb2 = cb * cb, cb7 = cb2 * cb2 * cb2 * cb;
   float g = 0.5 * (1.0 - sqrt(cb7 / (cb7 + 6103515625.0)));
-  float a1 = (1.0 + g) * l1.y, a2 = (1.0 + g) * l2.y;
-  float cp1 = length(vec2(a1, l1.z)), cp2 = length(vec2(a2, l2.z));
-  float h1 = hue(l1.z, a1), h2 = hue(l2.z, a2);
-  float dL = l2.x - l1.x, dC = cp2 - cp1;
-  float dh = 0.0;
-  if (cp1 * cp2 != 0.0) {
-    dh = h2 - h1;
-    if (dh > 180.0) dh -= 360.0;
-    else if (dh < -180.0) dh += 360.0;
-  }
-  float dH = 2.0 * sqrt(cp1 * cp2) * sin(radians(dh) / 2.0);
-  float lb = 0.5 * (l1.x + l2.x), cb = 0.5 * (cp1 + cp2);
-  float hb = h1 + h2;
-  if (cp1 * cp2 != 0.0) {
-    if (abs(h1 - h2) <= 180.0) hb = 0.5 * (h1 + h2);
-    else if (h1 + h2 < 360.0) hb = 0.5 * (h1 + h2 + 360.0);
-    else hb = 0.5 * (h1 + h2 - 360.0);
-  }
-  float t = 1.0 - 0.17 * cos(radians(hb - 30.0)) + 0.24 * cos(radians(2.0 * hb))
-          + 0.32 * cos(radians(3.0 * hb + 6.0)) - 0.20 * cos(radians(4.0 * hb - 63.0));
-  float dTheta = 30.0 * exp(-pow((hb - 275.0) / 25.0, 2.0));
-  float cb7p = pow(cb, 7.0);
-  float rc = 2.0 * sqrt(cb7p / (cb7p + 6103515625.0));
+  vec2 p1 = vec2((1.0 + g) * l1.y, l1.z), p2 = vec2((1.0 + g) * l2.y, l2.z);
+  float cp1 = length(p1), cp2 = length(p2);
+  vec2 u1 = p1 / max(cp1, 1e-30), u2 = p2 / max(cp2, 1e-30);  // 0 for a grey
+  float dH = sqrt(cp1 * cp2) * (u1.x * u2.y - u1.y * u2.x >= 0.0 ? 1.0 : -1.0) * length(u1 - u2);
+  vec2 sum = u1 + u2;
+  float n = length(sum);
+  vec2 h1 = n > 0.0 ? sum / n : vec2(1.0, 0.0);  // (cos, sin) of the mean hue h̄'
+  vec2 h2 = vec2(h1.x * h1.x - h1.y * h1.y, 2.0 * h1.x * h1.y);
+  vec2 h3 = vec2(h1.x * h2.x - h1.y * h2.y, h1.y * h2.x + h1.x * h2.y);
+  vec2 h4 = vec2(h2.x * h2.x - h2.y * h2.y, 2.0 * h2.x * h2.y);
+  // cos(h̄ - 30°), cos(2h̄), cos(3h̄ + 6°), cos(4h̄ - 63°)
+  float t = 1.0 - 0.17 * dot(h1, vec2(0.8660254037844387, 0.5)) + 0.24 * h2.x
+          + 0.32 * dot(h3, vec2(0.9945218953682733, -0.10452846326765347))
+          - 0.20 * dot(h4, vec2(0.45399049973954675, 0.8910065241883679));
+  float hb = degrees(atan(h1.y, h1.x));
+  hb += hb < 0.0 ? 360.0 : 0.0;
+  float w = (hb - 275.0) / 25.0;
+  float dTheta = 30.0 * exp(-w * w);
+  float cbp = 0.5 * (cp1 + cp2);
+  float cbp2 = cbp * cbp, cbp7 = cbp2 * cbp2 * cbp2 * cbp;
+  float rc = 2.0 * sqrt(cbp7 / (cbp7 + 6103515625.0));
+  float lb = 0.5 * (l1.x + l2.x);
   float l50 = (lb - 50.0) * (lb - 50.0);
   float sl = 1.0 + 0.015 * l50 / sqrt(20.0 + l50);
-  float sc = 1.0 + 0.045 * cb, sh = 1.0 + 0.015 * cb * t;
+  float sc = 1.0 + 0.045 * cbp, sh = 1.0 + 0.015 * cbp * t;
   float rt = -sin(radians(2.0 * dTheta)) * rc;
-  float x = dL / sl, y = dC / sc, z = dH / sh;
+  float x = (l2.x - l1.x) / sl, y = (cp2 - cp1) / sc, z = dH / sh;
   return sqrt(max(0.0, x * x + y * y + z * z + rt * y * z));
 }
 void main() {
@@ -266,8 +284,8 @@ export const IDENTITY = { mode: 0, matrix: [[1, 0, 0], [0, 1, 0], [0, 0, 1]] };
 // Row-major 3x3 (as the service sends it) -> WebGL's column-major floats.
 const columns = (m) => [0, 1, 2].flatMap((c) => [m[0][c], m[1][c], m[2][c]]);
 
-function setRelight(gl, program, name, r) {
-  const at = (field) => gl.getUniformLocation(program, `${name}.${field}`);
+function setRelight(gl, uniform, name, r) {
+  const at = (field) => uniform(`${name}.${field}`);
   gl.uniform1i(at("mode"), r.mode);
   gl.uniformMatrix3fv(at("matrix"), false, columns(r.matrix || IDENTITY.matrix));
   if (r.mode !== 1) return;
@@ -312,9 +330,10 @@ export class GPUView {
     this.kind = kind;
     this.floatTargets = !!gl.getExtension("EXT_color_buffer_float");
     gl.getExtension("OES_texture_float_linear");
-    this.programs = new Map(); // variant -> program
+    this.programs = new Map(); // variant -> {program, uniforms: name -> location}
     this.textures = new Map(); // name -> {texture, width, height, grid}
     this.vao = gl.createVertexArray();
+    this.resample = true; // false: sample the proxy in every pass (the checks compare the two)
   }
 
   // A grid from the service as a texture: an image (RGB16F/RGB32F 2D) or a LUT (3D).
@@ -323,6 +342,7 @@ export class GPUView {
     const old = this.textures.get(name);
     if (old && old.grid === grid) return;
     if (old) gl.deleteTexture(old.texture);
+    this._dropResampled(name);
     if (!grid) {
       this.textures.delete(name);
       return;
@@ -347,18 +367,27 @@ export class GPUView {
     this.textures.set(name, { texture, grid, target });
   }
 
-  _use(variant, exact) {
+  _use(kind, variant, exact) {
     const gl = this.gl;
-    const key = `${variant}/${exact}`;
+    const key = `${kind}/${variant}/${exact}`;
     if (!this.programs.has(key)) {
-      const delta = this.kind === "delta";
-      const [vertex, fragment] = delta ? [DELTA_VERTEX, DELTA_FRAGMENT] : [RELIGHT_VERTEX, RELIGHT_FRAGMENT];
-      const name = this.kind === "delta" ? "VALUES" : "DISPLAY";
+      const delta = kind === "delta";
+      const sources = { copy: [COPY_VERTEX, COPY_FRAGMENT], delta: [DELTA_VERTEX, DELTA_FRAGMENT] };
+      const [vertex, fragment] = sources[kind] || [RELIGHT_VERTEX, RELIGHT_FRAGMENT];
+      const name = delta ? "VALUES" : "DISPLAY";
       const defines = `#define ${name} ${variant}\n#define EXACT ${exact ? 1 : 0}\n`;
-      this.programs.set(key, compile(gl, vertex, fragment, defines));
+      this.programs.set(key, { program: compile(gl, vertex, fragment, defines), uniforms: new Map() });
     }
-    this.program = this.programs.get(key);
+    ({ program: this.program, uniforms: this.uniforms } = this.programs.get(key));
     gl.useProgram(this.program);
+  }
+
+  // A uniform's location in the program in use, looked up once (a lookup every draw costs a bilinear pass,
+  // with its many uniforms, a measurable part of a panel's time)
+  _uniform(name) {
+    let at = this.uniforms.get(name);
+    if (at === undefined) this.uniforms.set(name, (at = this.gl.getUniformLocation(this.program, name)));
+    return at;
   }
 
   _bind(unit, uniform, name) {
@@ -366,7 +395,7 @@ export class GPUView {
     const t = this.textures.get(name);
     gl.activeTexture(gl.TEXTURE0 + unit);
     gl.bindTexture(t ? t.target : name === "lut" ? gl.TEXTURE_3D : gl.TEXTURE_2D, t ? t.texture : null);
-    gl.uniform1i(gl.getUniformLocation(this.program, uniform), unit);
+    gl.uniform1i(this._uniform(uniform), unit);
   }
 
   // Draw `frame` into the canvas (width × height device pixels), or into a float target for a check.
@@ -374,6 +403,7 @@ export class GPUView {
   // The wipe (`split`, a fraction of the width): the original left of it, the panel right, a white line.
   draw(frame, width, height, target = null) {
     const gl = this.gl;
+    frame = this._atSize(frame, width, height);
     gl.bindFramebuffer(gl.FRAMEBUFFER, target);
     gl.viewport(0, 0, width, height);
     if (frame.split === undefined || frame.split === null) return this._pass(frame, width, height);
@@ -389,26 +419,74 @@ export class GPUView {
     gl.disable(gl.SCISSOR_TEST);
   }
 
+  // The frame with each image replaced by its copy at the drawing's size, made once per image and size:
+  // a texel fetch of a small texture instead of a filtered sample of the 2 MP proxy in every pass (on
+  // SwiftShader most of a panel's cost). Exact: every relight here is linear in the pixel, so it commutes
+  // with the resampling, which is the filtered sample the pass would take (kept in RGBA32F: no rounding).
+  _atSize(frame, width, height) {
+    if (!this.floatTargets || !this.resample) return frame;
+    const keys = this.kind === "delta" ? ["imageA", "imageB"] : ["image", "original"];
+    const out = { ...frame };
+    for (const key of keys) {
+      const t = frame[key] && this.textures.get(frame[key]);
+      if (t && t.target === this.gl.TEXTURE_2D && (t.grid.width !== width || t.grid.height !== height)) {
+        out[key] = this._resampled(frame[key], width, height);
+      }
+    }
+    return out;
+  }
+
+  _resampled(name, width, height) {
+    const gl = this.gl;
+    const key = `${name}@`;
+    const old = this.textures.get(key);
+    if (old && old.grid.width === width && old.grid.height === height) return key;
+    this._dropResampled(name);
+    const texture = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, texture);
+    gl.texStorage2D(gl.TEXTURE_2D, 1, gl.RGBA32F, width, height);
+    for (const p of [gl.TEXTURE_MIN_FILTER, gl.TEXTURE_MAG_FILTER]) gl.texParameteri(gl.TEXTURE_2D, p, gl.NEAREST);
+    const fbo = gl.createFramebuffer();
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
+    gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
+    gl.viewport(0, 0, width, height);
+    this._use("copy", 0, false);
+    gl.bindVertexArray(this.vao);
+    this._bind(0, "uImage", name);
+    gl.drawArrays(gl.TRIANGLES, 0, 3);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    gl.deleteFramebuffer(fbo);
+    this.textures.set(key, { texture, grid: { width, height }, target: gl.TEXTURE_2D });
+    return key;
+  }
+
+  _dropResampled(name) {
+    const t = this.textures.get(`${name}@`);
+    if (t) this.gl.deleteTexture(t.texture);
+    this.textures.delete(`${name}@`);
+  }
+
   _pass(frame, width, height) {
+    const kind = this.kind;
     const gl = this.gl;
     const lut = this.textures.get("lut");
     const display = frame.display === "lut" && !lut ? "srgb" : frame.display;
-    const images = (this.kind === "delta" ? [frame.imageA, frame.imageB] : [frame.image]).map((n) => this.textures.get(n));
+    const images = (kind === "delta" ? [frame.imageA, frame.imageB] : [frame.image]).map((n) => this.textures.get(n));
     const exact = images.every((t) => t && t.grid.width === width && t.grid.height === height);
-    this._use(this.kind === "delta" ? (frame.values ? 1 : 0) : { linear: 0, srgb: 1, lut: 2 }[display], exact);
+    this._use(kind, kind === "delta" ? (frame.values ? 1 : 0) : { linear: 0, srgb: 1, lut: 2 }[display], exact);
     gl.bindVertexArray(this.vao);
-    const u = (name) => gl.getUniformLocation(this.program, name);
+    const u = (name) => this._uniform(name);
     gl.uniform1f(u("uGain"), frame.gain);
-    if (this.kind === "delta") {
-      setRelight(gl, this.program, "uRelightA", frame.a);
-      setRelight(gl, this.program, "uRelightB", frame.b);
+    if (kind === "delta") {
+      setRelight(gl, u, "uRelightA", frame.a);
+      setRelight(gl, u, "uRelightB", frame.b);
       this._bind(0, "uImageA", frame.imageA);
       this._bind(1, "uImageB", frame.imageB);
       gl.uniform1f(u("uTop"), frame.top);
       gl.uniformMatrix3fv(u("uToXYZ"), false, columns(REC709_TO_XYZ));
       gl.uniform3fv(u("uWhite"), D65);
     } else {
-      setRelight(gl, this.program, "uRelight", frame.relight);
+      setRelight(gl, u, "uRelight", frame.relight);
       this._bind(0, "uImage", frame.image);
       this._bind(2, "uLut", "lut");
       gl.uniform2f(u("uShaper"), lut ? lut.grid.params[0] : 0, lut ? lut.grid.params[1] : 1);

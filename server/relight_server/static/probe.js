@@ -1,24 +1,31 @@
 // The page's hooks for checks and benchmarks (server/tests/test_page_browser.py, benchmarks/bench_page.py),
-// as window.relightPage: what a panel shows, drawn into a float target at the proxy's own size, before
-// (display "linear") or after display; one panel's pass timed alone.
+// as window.relightPage: what a panel shows, drawn into a float target (at the proxy's own size, or at
+// `size` through the view's resampled copy of the proxy, or `direct`ly from the proxy), before (display
+// "linear") or after display; the textures a view holds; one panel's pass timed alone.
 
 const $ = (id) => document.getElementById(id);
 
 export function installProbe({ state, panelSource, view, textures }) {
   window.relightPage = {
     state,
-    read(which, display = "linear") {
+    read(which, display = "linear", size = null, direct = false) {
       const source = panelSource(String(which));
       if (!source || !state.proxy) return null;
       const gpu = which === "original" ? view("wipe") : view(`panel-${which}`);
       textures(gpu, source);
-      const { width, height } = state.proxy.grid;
+      const [width, height] = size || [state.proxy.grid.width, state.proxy.grid.height];
       const gain = 2 ** Number($("exposure").value);
+      gpu.resample = !direct;
       const values = gpu.read({ relight: source.relight, image: source.image, gain, display }, width, height);
+      gpu.resample = true;
       const bytes = new Uint8Array(values.buffer);
       let text = "";
       for (let i = 0; i < bytes.length; i += 32768) text += String.fromCharCode(...bytes.subarray(i, i + 32768));
       return { width, height, data: btoa(text) };
+    },
+    // The textures a panel's view holds (the proxy, its resampled copy, the service's relit proxy shown).
+    textureNames(which) {
+      return [...view(`panel-${which}`).textures.keys()];
     },
     // One panel's pass alone, `count` times into a width × height 8-bit target, each to the GPU's finish:
     // the shader's own time (benchmarks/bench_page.py compares the methods with it), in milliseconds.
