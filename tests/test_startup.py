@@ -79,6 +79,20 @@ def test_methods_with_shipped_tables_need_no_colour_science_either(tmp_path, met
     assert not loaded & set(LAZY), sorted(loaded & set(LAZY))
 
 
+@pytest.mark.parametrize("ptype", ["float", "half"])
+def test_a_batch_loads_numba_for_half_frames_only(tmp_path, ptype):
+    """A batch long enough for the compiled half kernel loads numba at its first half frame: a batch of
+    float frames (relit by numpy in float32) never pays numba's start or memory."""
+    from relight.batch.executors import COMPILE_FROM_FRAMES
+
+    for n in range(1, COMPILE_FROM_FRAMES + 1):
+        write(tmp_path / f"in.{n:04d}.exr", ptype)
+    loaded = modules_of_apply(tmp_path / "in.####.exr", "-o", tmp_path / "out.####.exr", "--from", "0.4,0.9,1.0",
+                              "--to", "1.0,0.9,0.1", "--jobs", "1", "-q")  # fmt: skip
+    assert len(list(tmp_path.glob("out.*.exr"))) == COMPILE_FROM_FRAMES
+    assert ("numba" in loaded) == (ptype == "half")
+
+
 def test_numba_caches_outside_the_package(tmp_path):
     """With no NUMBA_CACHE_DIR, relight's kernels cache under the user's cache folder, and nothing new
     appears beside relight's modules."""

@@ -135,23 +135,18 @@ def set_threads(threads: int) -> None:
     _WORKER["threads"] = threads
 
 
-def compile_kernels() -> bool:
-    """Relight half frames with the compiled kernel from now on (:func:`relight.maths.half_product.use_compiled`):
-    for a process that relights many frames, which pays numba's start (0.2 s, and a compile into the user
-    cache the first time) once. False, and numpy's form kept, where numba cannot load."""
+def compile_kernels() -> None:
+    """Relight half frames with the compiled kernel from now on (:func:`relight.maths.half_product.use_compiled`,
+    loaded at the first half frame: float frames never load numba): for a process that relights many
+    frames, which pays numba's start (0.6 s, and a compile into the user cache the first time) once."""
     from relight.maths import half_product
 
-    if not half_product.compiled():
-        try:
-            half_product.use_compiled(True)
-        except Exception:  # numba missing or broken here: the numpy form computes the same bits
-            return False
-    return True
+    half_product.use_compiled(True, when_used=True)
 
 
 def prepare_worker(compiled: bool = False) -> None:
     """A pool worker's start, before its first frame: what every frame imports, and (``compiled``) the
-    compiled kernel."""
+    compiled kernel for its half frames."""
     import OpenEXR  # noqa: F401  (imported once, here, rather than in the first frame)
 
     from relight.files import (
@@ -335,9 +330,9 @@ class DaskCluster:
             pass
 
 
-#: Frames per process from which a batch loads the compiled half kernel: numba's start (about 1 s of CPU and
-#: 170 MiB resident here, even from its cache) against the numpy form's extra 0.1 s of CPU per 4K half frame
-#: (docs/benchmarks.md, "Shot throughput").
+#: Frames per process from which a batch uses the compiled half kernel: numba's start (0.66 s of CPU and
+#: 110 MiB resident here, from its cache) against the numpy form's extra 0.11 s of CPU per 4K half frame
+#: (docs/benchmarks.md, "Shot throughput"): even at 6 4K frames, at about 24 2K ones.
 COMPILE_FROM_FRAMES = 16
 
 

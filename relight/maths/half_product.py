@@ -31,9 +31,12 @@ _STATE = {"compiled": False}
 BAND = 1 << 18  # values per channel relit at a time by the numpy form: its float64 temporaries stay in L2
 
 
-def use_compiled(on: bool = True) -> None:
-    """Relight half channels with the numba kernel from now on (``on``), loading it now; or with numpy."""
-    if on:
+def use_compiled(on: bool = True, *, when_used: bool = False) -> None:
+    """Relight half channels with the numba kernel from now on (``on``), loading it now, or (``when_used``)
+    at the first half channels relit: a batch whose frames are all float never loads numba (0.6 s of CPU
+    and 110 MiB resident a process), and where numba cannot load then, the numpy form, which computes the
+    same bits, is kept. ``on=False``: numpy."""
+    if on and not when_used:
         from . import half_kernels
 
         half_kernels.warm_up()
@@ -63,9 +66,12 @@ def relight_half_channels(r: np.ndarray, g: np.ndarray, b: np.ndarray, m) -> int
     if any(not np.shares_memory(f, c) for f, c in zip(flat, channels, strict=True)):
         raise ValueError("relight_half_channels needs arrays whose pixels can be viewed in one row")
     if _STATE["compiled"]:
-        from .half_kernels import relight_half
-
-        return relight_half(*(f.view(np.uint16) for f in flat), m, _diagonal(m))
+        try:
+            from .half_kernels import relight_half
+        except Exception:  # numba missing or broken here (use_compiled's when_used): numpy, the same bits
+            _STATE["compiled"] = False
+        else:
+            return relight_half(*(f.view(np.uint16) for f in flat), m, _diagonal(m))
     return _relight_numpy(flat, m, _diagonal(m))
 
 
