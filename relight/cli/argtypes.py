@@ -5,12 +5,43 @@ from __future__ import annotations
 import argparse
 
 
+class Formatter(argparse.HelpFormatter):
+    """argparse's help formatter, told the terminal's width as ``shutil.get_terminal_size`` finds it, without
+    importing shutil: argparse makes a formatter for every option it adds, and shutil (with bz2 and lzma)
+    is 3 ms of every run's start."""
+
+    def __init__(self, prog, indent_increment=2, max_help_position=24, width=None):
+        if width is None:
+            width = _columns() - 2
+        super().__init__(prog, indent_increment, max_help_position, width)
+
+
+def _columns() -> int:
+    import os
+    import sys
+
+    try:
+        columns = int(os.environ.get("COLUMNS", "0"))
+    except ValueError:
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns
+        except (AttributeError, ValueError, OSError):
+            columns = 0
+    return columns or 80
+
+
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line usage errors (exit code 2).
+    """argparse with one-line usage errors (exit code 2), and the :class:`Formatter`.
 
     argparse takes a value that starts with ``-`` and is not one number (``-1,-1,-1``) for an option, and
     says only that the option expected a value: the error then says to attach it (``--from=-1,-1,-1``).
     """
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", Formatter)
+        super().__init__(*args, **kwargs)
 
     def parse_known_args(self, args=None, namespace=None):
         import sys

@@ -19,7 +19,6 @@ colour-science is imported inside the functions that need it (it takes about 1.5
 
 from __future__ import annotations
 
-import difflib
 import functools
 import os
 import re
@@ -407,6 +406,8 @@ def check_form(spec, *, files: bool = True, what: str = "illuminant") -> str:
         if not os.path.isfile(text):
             raise UnknownName(f"{what}: illuminant file not found: {text}")
         return "file"
+    import difflib  # only for an unknown name's suggestion
+
     close = difflib.get_close_matches(canonical_key(text), list(_catalogue()), n=1, cutoff=0.6)
     hint = f" (did you mean {_catalogue()[close[0]][0]}?)" if close else ""
     raise UnknownName(f"{what}: unknown illuminant {text!r}{hint}; {FORMS}")
@@ -493,6 +494,8 @@ def resolve(spec, space, *, cmfs: str = DEFAULT_CMFS) -> Illuminant:
         return _from_sd(_named_sd(name), name, kind, space, cmfs_name, _named_xyz(name, cmfs_name))
     if os.path.exists(text) or os.sep in text or re.search(r"\.[a-z][a-z0-9]*$", text, re.IGNORECASE):
         return _from_file(text, space, cmfs_name)
+    import difflib  # only for an unknown name's suggestion
+
     close = difflib.get_close_matches(canonical_key(text), list(_catalogue()), n=1, cutoff=0.6)
     hint = f" (did you mean {_catalogue()[close[0]][0]}?)" if close else ""
     raise _bad(spec, f"unknown illuminant {spec!r}{hint}")

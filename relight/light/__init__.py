@@ -13,14 +13,27 @@ Tier: above the methods, below the request; imports maths, colorimetry, methods 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..errors import UsageError
-from .reading import ChartReading, LightReading, angle_deg
+
+if TYPE_CHECKING:
+    from .reading import ChartReading, LightReading, angle_deg
 
 __all__ = ["HOW_FORMS", "ChartReading", "LightReading", "angle_deg", "check_how", "is_plate_light", "measure"]
 
 HOW_FORMS = "chart, region:X,Y,W,H or estimate[:METHOD]"
+
+
+def __getattr__(name: str):
+    """The readings' types, imported when first asked for (``relight apply`` asks only :func:`is_plate_light`)."""
+    if name in ("ChartReading", "LightReading", "angle_deg"):
+        from . import reading
+
+        return getattr(reading, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def is_plate_light(text) -> bool:
