@@ -140,3 +140,24 @@ def test_refuses_what_it_cannot_relight_in_place():
         hp.relight_half_channels(*(np.ones(4, np.float32) for _ in range(3)), M)
     with pytest.raises(ValueError):
         hp.relight_half_channels(np.ones(4, np.float16), np.ones(5, np.float16), np.ones(4, np.float16), M)
+
+
+def test_a_kernel_loaded_when_used_falls_back_to_numpy_where_numba_cannot_load():
+    """A batch's workers load the kernel at their first half frame (``when_used``): where numba cannot
+    load then, the frame is relit by the numpy form, the same bits, and numba is not tried again."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.modules['numba'] = None  # numba cannot be imported\n"
+        "import numpy as np\n"
+        "from relight.maths import half_product as hp\n"
+        "hp.use_compiled(True, when_used=True)\n"
+        "assert hp.compiled()\n"
+        "c = [np.full(4, v, np.float16) for v in (0.5, 1.0, 2.0)]\n"
+        "hp.relight_half_channels(*c, np.eye(3) * 2)\n"
+        "print([float(x[0]) for x in c], hp.compiled())\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split("]")[0] == "[1.0, 2.0, 4.0" and res.stdout.strip().endswith("False"), res.stdout

@@ -27,7 +27,7 @@ import numpy as np
 
 __all__ = ["compiled", "relight_half_channels", "use_compiled"]
 
-_STATE = {"compiled": False}
+_STATE = {"compiled": False, "loaded": False}
 BAND = 1 << 18  # values per channel relit at a time by the numpy form: its float64 temporaries stay in L2
 
 
@@ -41,10 +41,28 @@ def use_compiled(on: bool = True, *, when_used: bool = False) -> None:
 
         half_kernels.warm_up()
     _STATE["compiled"] = bool(on)
+    _STATE["loaded"] = bool(on) and not when_used
+
+
+def _kernel():
+    """The compiled kernel, loaded (and warmed up) at its first use; None, and numpy from then on, where
+    numba cannot load or compile it."""
+    if not _STATE.get("loaded"):
+        try:
+            from . import half_kernels
+
+            half_kernels.warm_up()
+        except Exception:  # numba missing or broken here: the numpy form computes the same bits
+            _STATE["compiled"] = False
+            return None
+        _STATE["loaded"] = True
+    from .half_kernels import relight_half
+
+    return relight_half
 
 
 def compiled() -> bool:
-    """Whether :func:`relight_half_channels` runs the numba kernel."""
+    """Whether :func:`relight_half_channels` runs the numba kernel (or will, once it loads at first use)."""
     return _STATE["compiled"]
 
 
@@ -65,13 +83,9 @@ def relight_half_channels(r: np.ndarray, g: np.ndarray, b: np.ndarray, m) -> int
     flat = [c.reshape(-1) for c in channels]  # a view for planes and for an interleaved array's channels
     if any(not np.shares_memory(f, c) for f, c in zip(flat, channels, strict=True)):
         raise ValueError("relight_half_channels needs arrays whose pixels can be viewed in one row")
-    if _STATE["compiled"]:
-        try:
-            from .half_kernels import relight_half
-        except Exception:  # numba missing or broken here (use_compiled's when_used): numpy, the same bits
-            _STATE["compiled"] = False
-        else:
-            return relight_half(*(f.view(np.uint16) for f in flat), m, _diagonal(m))
+    kernel = _kernel() if _STATE["compiled"] else None
+    if kernel is not None:
+        return kernel(*(f.view(np.uint16) for f in flat), m, _diagonal(m))
     return _relight_numpy(flat, m, _diagonal(m))
 
 

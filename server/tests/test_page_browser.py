@@ -566,9 +566,11 @@ def test_a_view_smaller_than_the_proxy_draws_from_its_resampled_copy(driver, ser
     for method in ("bilinear", "cat:cat16"):
         set_control(driver, "panel-0-method", method)
         settle(driver)
+        made = driver.execute_script("return relightPage.copies(0)")
         copy = gpu_read(driver, 0, size=size)
         direct = gpu_read(driver, 0, size=size, direct=True)
-        assert copy.shape == (size[1], size[0], 3)
+        assert driver.execute_script("return relightPage.copies(0)") == made + 1  # the copy was drawn from
+        assert "proxy@" in driver.execute_script("return relightPage.textureNames(0)")
         # the same sample, to the precision of SwiftShader's filtering: far inside a half's rounding (2^-11)
         assert np.abs(copy - direct).max() <= 2**-14 * np.abs(direct).max(), method
         # and it is the scene, not a constant: a third of the proxy's relight, on average, by region
@@ -601,6 +603,12 @@ def test_per_pixel_panels_are_the_services_and_say_so(driver, server):
     settle(driver)
     now = driver.execute_script(names)
     assert len(relit) == len(now) == 1 and relit != now, (relit, now)
+    # redrawn with another exposure, the shown relit proxy's copy is kept, not made again
+    made = driver.execute_script("return relightPage.copies(2)")
+    for exposure in (0.5, -0.5):
+        set_control(driver, "exposure", exposure)
+        settle(driver)
+    assert driver.execute_script("return relightPage.copies(2)") == made
     assert console(driver) == []
 
 
@@ -637,6 +645,44 @@ def test_delta_map_and_view_are_drawn_on_the_gpu(driver, server):
     assert np.percentile(err, 99) <= worst and err.mean() < 1.0
     set_control(driver, "view", "srgb")
     settle(driver)
+    assert console(driver) == []
+
+
+def test_delta_shader_is_ciede2000_on_every_kind_of_pair(driver, server):
+    """The ΔE00 shader (hue-free identities) against colour.delta_E("CIE 2000") on the same pixels: random
+    colours, greys, one grey against a colour, hues across 0°/360°, blues (where R_T and Δθ matter)."""
+    import colour
+
+    load(driver, server)
+    rng = np.random.default_rng(2004)
+    to_xyz = colour.RGB_COLOURSPACES["sRGB"].matrix_RGB_to_XYZ  # the shader's (lin_rec709's), and its white
+    white = colour.XYZ_to_xy(to_xyz @ np.ones(3))
+
+    def rgb_of(lab):
+        return colour.Lab_to_XYZ(lab, white) @ np.linalg.inv(to_xyz).T
+
+    # hue pairs (each with the one before it): across 0°, blues, 170° apart (exactly opposite hues are a
+    # discontinuity of CIEDE2000's mean hue, which float32 pixels cannot pin down)
+    hues = np.radians([350, 20, 5, 355, 270, 280, 262, 290, 0, 170, 90, 45])
+    lab_a = [np.c_[rng.uniform(5, 95, 200), rng.normal(0, 30, 200), rng.normal(0, 30, 200)]]
+    lab_b = [lab_a[0] + rng.normal(0, 4, (200, 3)) * rng.choice([0.1, 1, 5], (200, 1))]
+    polar = lambda L, c, h: np.c_[L, c * np.cos(h), c * np.sin(h)]  # noqa: E731
+    lab_a.append(polar(np.full(12, 50.0), np.full(12, 25.0), hues))
+    lab_b.append(polar(np.full(12, 55.0), np.full(12, 30.0), np.roll(hues, 1)))
+    lab_a.append(np.c_[np.linspace(10, 90, 8), np.zeros(8), np.zeros(8)])  # greys against greys and colours
+    lab_b.append(np.r_[np.c_[np.linspace(20, 80, 4), np.zeros(4), np.zeros(4)], polar(np.full(4, 40.0), 20, hues[:4])])
+    a, b = np.concatenate(lab_a), np.concatenate(lab_b)
+    ra, rb = rgb_of(a), rgb_of(b)
+    # the shader sees these pixels: compare colour's ΔE00 of the Lab they are to float32 precision
+    expected = colour.delta_E(
+        colour.XYZ_to_Lab(ra.astype(np.float32) @ to_xyz.T, white),
+        colour.XYZ_to_Lab(rb.astype(np.float32) @ to_xyz.T, white),
+        method="CIE 2000",
+    )
+    n = len(a)
+    got = np.array(driver.execute_script("return relightPage.deltaOf(...arguments)", ra.ravel().tolist(),
+                                         rb.ravel().tolist(), n, 1))  # fmt: skip
+    assert np.abs(got - expected).max() < 2e-3 * max(1.0, expected.max()), np.abs(got - expected).max()
     assert console(driver) == []
 
 

@@ -236,7 +236,7 @@ function textures(gpu, ...sources) {
   gpu.setTexture("proxy", state.proxy.grid);
   const shown = new Set(sources.map((s) => s.image));
   for (const name of [...gpu.textures.keys()]) {
-    if (name.startsWith("relit:") && !shown.has(name)) gpu.setTexture(name, null);
+    if (name.startsWith("relit:") && !gpu.isCopy(name) && !shown.has(name)) gpu.setTexture(name, null); // and its copy
   }
   for (const s of sources) if (s.grid) gpu.setTexture(s.image, s.grid);
 }

@@ -214,10 +214,15 @@ float deltaE00(vec3 l1, vec3 l2) {
   vec2 p1 = vec2((1.0 + g) * l1.y, l1.z), p2 = vec2((1.0 + g) * l2.y, l2.z);
   float cp1 = length(p1), cp2 = length(p2);
   vec2 u1 = p1 / max(cp1, 1e-30), u2 = p2 / max(cp2, 1e-30);  // 0 for a grey
-  float dH = sqrt(cp1 * cp2) * (u1.x * u2.y - u1.y * u2.x >= 0.0 ? 1.0 : -1.0) * length(u1 - u2);
+  // Opposite hues (cross product 0, sum 0): the standard's Δh' is +180° and h̄' = h'1 + 90° when h'1 is
+  // the lower hue (in [0°, 180°)), else -180° and h'2 + 90°.
+  float cross = u1.x * u2.y - u1.y * u2.x;
+  float low = u1.y > 0.0 || (u1.y == 0.0 && u1.x > 0.0) ? 1.0 : -1.0;
+  float dH = sqrt(cp1 * cp2) * (cross > 0.0 ? 1.0 : cross < 0.0 ? -1.0 : low) * length(u1 - u2);
   vec2 sum = u1 + u2;
   float n = length(sum);
-  vec2 h1 = n > 0.0 ? sum / n : vec2(1.0, 0.0);  // (cos, sin) of the mean hue h̄'
+  vec2 opposite = cp1 * cp2 > 0.0 ? low * vec2(-u1.y, u1.x) : vec2(1.0, 0.0);  // two greys: h̄' = 0
+  vec2 h1 = n > 0.0 ? sum / n : opposite;  // (cos, sin) of the mean hue h̄'
   vec2 h2 = vec2(h1.x * h1.x - h1.y * h1.y, 2.0 * h1.x * h1.y);
   vec2 h3 = vec2(h1.x * h2.x - h1.y * h2.y, h1.y * h2.x + h1.x * h2.y);
   vec2 h4 = vec2(h2.x * h2.x - h2.y * h2.y, 2.0 * h2.x * h2.y);
@@ -331,7 +336,8 @@ export class GPUView {
     this.floatTargets = !!gl.getExtension("EXT_color_buffer_float");
     gl.getExtension("OES_texture_float_linear");
     this.programs = new Map(); // variant -> {program, uniforms: name -> location}
-    this.textures = new Map(); // name -> {texture, width, height, grid}
+    this.textures = new Map(); // name -> {texture, grid, target}; "name@": the image's copy at a view's size
+    this.copies = 0; // copies made (the checks count them)
     this.vao = gl.createVertexArray();
     this.resample = true; // false: sample the proxy in every pass (the checks compare the two)
   }
@@ -421,17 +427,17 @@ export class GPUView {
 
   // The frame with each image replaced by its copy at the drawing's size, made once per image and size:
   // a texel fetch of a small texture instead of a filtered sample of the 2 MP proxy in every pass (on
-  // SwiftShader most of a panel's cost). Exact: every relight here is linear in the pixel, so it commutes
-  // with the resampling, which is the filtered sample the pass would take (kept in RGBA32F: no rounding).
+  // SwiftShader most of a panel's cost). The same pixels: the copy stores, in RGBA32F, the very filtered
+  // sample the pass would take, at the same coordinates. (Without EXT_color_buffer_float: no copies.)
   _atSize(frame, width, height) {
     if (!this.floatTargets || !this.resample) return frame;
     const keys = this.kind === "delta" ? ["imageA", "imageB"] : ["image", "original"];
     const out = { ...frame };
     for (const key of keys) {
       const t = frame[key] && this.textures.get(frame[key]);
-      if (t && t.target === this.gl.TEXTURE_2D && (t.grid.width !== width || t.grid.height !== height)) {
-        out[key] = this._resampled(frame[key], width, height);
-      }
+      if (!t || t.target !== this.gl.TEXTURE_2D) continue;
+      if (t.grid.width !== width || t.grid.height !== height) out[key] = this._resampled(frame[key], width, height);
+      else this._dropResampled(frame[key]); // drawn at its own size: no copy kept
     }
     return out;
   }
@@ -457,7 +463,12 @@ export class GPUView {
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
     gl.deleteFramebuffer(fbo);
     this.textures.set(key, { texture, grid: { width, height }, target: gl.TEXTURE_2D });
+    this.copies += 1;
     return key;
+  }
+
+  isCopy(name) {
+    return name.endsWith("@");
   }
 
   _dropResampled(name) {
