@@ -331,7 +331,7 @@ class DaskCluster:
 
 
 #: Frames per process from which a batch uses the compiled half kernel: numba's start (0.66 s of CPU and
-#: 110 MiB resident here, from its cache) against the numpy form's extra 0.11 s of CPU per 4K half frame
+#: 130 MiB resident here, from its cache) against the numpy form's extra 0.11 s of CPU per 4K half frame
 #: (docs/benchmarks.md, "Shot throughput"): even at 6 4K frames, at about 24 2K ones.
 COMPILE_FROM_FRAMES = 16
 

@@ -34,7 +34,7 @@ BAND = 1 << 18  # values per channel relit at a time by the numpy form: its floa
 def use_compiled(on: bool = True, *, when_used: bool = False) -> None:
     """Relight half channels with the numba kernel from now on (``on``), loading it now, or (``when_used``)
     at the first half channels relit: a batch whose frames are all float never loads numba (0.6 s of CPU
-    and 110 MiB resident a process), and where numba cannot load then, the numpy form, which computes the
+    and 130 MiB resident a process), and where numba cannot load then, the numpy form, which computes the
     same bits, is kept. ``on=False``: numpy."""
     if on and not when_used:
         from . import half_kernels
