@@ -448,13 +448,8 @@ export class GPUView {
     const old = this.textures.get(key);
     if (old && old.grid.width === width && old.grid.height === height) return key;
     this._dropResampled(name);
-    const texture = gl.createTexture();
-    gl.bindTexture(gl.TEXTURE_2D, texture);
-    gl.texStorage2D(gl.TEXTURE_2D, 1, gl.RGBA32F, width, height);
+    const { texture, fbo } = this.target(gl.RGBA32F, width, height);
     for (const p of [gl.TEXTURE_MIN_FILTER, gl.TEXTURE_MAG_FILTER]) gl.texParameteri(gl.TEXTURE_2D, p, gl.NEAREST);
-    const fbo = gl.createFramebuffer();
-    gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
-    gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
     gl.viewport(0, 0, width, height);
     this._use("copy", 0, false);
     gl.bindVertexArray(this.vao);
@@ -505,16 +500,23 @@ export class GPUView {
     gl.drawArrays(gl.TRIANGLES, 0, 3);
   }
 
+  // A texture of `internal` format, width × height, bound as the framebuffer's colour: {texture, fbo}.
+  target(internal, width, height) {
+    const gl = this.gl;
+    const texture = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, texture);
+    gl.texStorage2D(gl.TEXTURE_2D, 1, internal, width, height);
+    const fbo = gl.createFramebuffer();
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
+    gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
+    return { texture, fbo };
+  }
+
   // The frame drawn into an RGBA32F target of width × height and read back: Float32Array, top row first.
   read(frame, width, height) {
     const gl = this.gl;
     if (!this.floatTargets) throw new Error("EXT_color_buffer_float is missing: no float target to read");
-    const texture = gl.createTexture();
-    gl.bindTexture(gl.TEXTURE_2D, texture);
-    gl.texStorage2D(gl.TEXTURE_2D, 1, gl.RGBA32F, width, height);
-    const fbo = gl.createFramebuffer();
-    gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
-    gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
+    const { texture, fbo } = this.target(gl.RGBA32F, width, height);
     this.draw(frame, width, height, fbo);
     const out = new Float32Array(width * height * 4);
     gl.readPixels(0, 0, width, height, gl.RGBA, gl.FLOAT, out);

@@ -57,12 +57,7 @@ export function installProbe({ state, panelSource, view, textures }) {
       if (!source || !state.proxy) return null;
       const gpu = view(`panel-${which}`);
       const gl = gpu.gl;
-      const texture = gl.createTexture();
-      gl.bindTexture(gl.TEXTURE_2D, texture);
-      gl.texStorage2D(gl.TEXTURE_2D, 1, gl.RGBA8, width, height);
-      const fbo = gl.createFramebuffer();
-      gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
-      gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
+      const { texture, fbo } = gpu.target(gl.RGBA8, width, height);
       const frame = { relight: source.relight, image: source.image, gain: 1, display: "srgb" };
       const times = [];
       for (let i = 0; i < count; i += 1) {
