@@ -468,6 +468,8 @@ print(status("VmHWM") - before)
 
 CASES = (
     ("openexr (streamed)", "exr", 4, "half", "bilinear"),
+    ("openexr uncompressed half (whole)", "raw.exr", 4, "half", "bilinear"),
+    ("openexr uncompressed float (whole)", "raw.exr", 3, "float", "bilinear"),
     ("openexr tiled (read whole)", "tiled.exr", 4, "half", "bilinear"),
     ("openexr, per pixel (smits1999)", "exr", 3, "half", "spectral:smits1999"),
     ("tiff uint16", "tif", 4, "uint16", "bilinear"),
@@ -483,6 +485,8 @@ def _write(path: Path, size: int, channels: int, pixel_type: str) -> None:
     spec = oiio.ImageSpec(size, size, channels, pixel_type)
     if path.name.endswith(".tiled.exr"):
         spec.tile_width = spec.tile_height = 64
+    if path.name.endswith(".raw.exr"):  # uncompressed: relit whole through the OpenEXR bindings
+        spec.attribute("compression", "none")
     out = oiio.ImageOutput.create(str(path))
     out.open(str(path), spec)
     y, x = np.mgrid[0:size, 0:size].astype(np.float32) / size
@@ -491,7 +495,7 @@ def _write(path: Path, size: int, channels: int, pixel_type: str) -> None:
 
 
 def memory_model(args, tmp: Path) -> int:
-    print(f"{'file':<32} {'size':>10} {'decoded MiB':>12} {'peak MiB':>9} {'peak/decoded':>13}")
+    print(f"{'file':<36} {'size':>10} {'decoded MiB':>12} {'peak MiB':>9} {'peak/decoded':>13}")
     for name, ext, channels, pixel_type, method in CASES:
         if args.only and args.only not in name:
             continue
@@ -504,11 +508,11 @@ def memory_model(args, tmp: Path) -> int:
                 [sys.executable, "-c", MEASURE, str(path), str(small), method], capture_output=True, text=True
             )
             if res.returncode:
-                print(f"{name:<32} failed: {res.stderr.strip().splitlines()[-1:]}")
+                print(f"{name:<36} failed: {res.stderr.strip().splitlines()[-1:]}")
                 continue
             peak = int(res.stdout.split()[-1])
             decoded = size * size * channels * 4
-            print(f"{name:<32} {size:>5}x{size:<4} {decoded / MIB:12.0f} {peak / MIB:9.0f} {peak / decoded:13.2f}")
+            print(f"{name:<36} {size:>5}x{size:<4} {decoded / MIB:12.0f} {peak / MIB:9.0f} {peak / decoded:13.2f}")
     return 0
 
 

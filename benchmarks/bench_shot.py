@@ -212,6 +212,7 @@ def _io_row(src: Path, folder: Path, m, timed) -> dict:
 
     from relight.files.pipeline import apply_to_channels
     from relight.maths import half_product
+    from relight.maths.float_product import relight_float_channels
 
     def read(ptype):
         inp = oiio.ImageInput.open(str(src))
@@ -246,8 +247,12 @@ def _io_row(src: Path, folder: Path, m, timed) -> dict:
         "OIIO write, float bands": timed(lambda: write(spec, floats)),
         "OIIO write, half bands": timed(lambda: write(spec, halves)),
         "OpenEXR write": timed(lambda: exr.write(str(folder / "io_bindings.exr"))),
-        "float32 numpy product": timed(lambda: product(floats)),
+        "float32 product, OIIO's bands": timed(lambda: product(floats)),
     }
+    if planes[0].dtype == np.float32:  # the bindings' planes, as relight relights a float frame held whole
+        row["float32 product, the bindings' planes"] = timed(
+            lambda: relight_float_channels([p.copy() for p in planes], m)
+        )
     if planes[0].dtype == np.float16:
         for on, name in ((False, "half product, numpy"), (True, "half product, numba (1 thread)")):
             half_product.use_compiled(on)
@@ -262,8 +267,9 @@ def _io_row(src: Path, folder: Path, m, timed) -> dict:
 
 def io_study(paths: dict, folder: Path, m, repeats: int) -> None:
     """In one process: where a 4K frame's time goes. OpenImageIO's reads (bands of 64 rows as float and as
-    half) and writes against the OpenEXR bindings' (the whole part), and the product: relight's float32
-    numpy bands, and the half product's two forms (numpy, and the numba kernel on one thread). Best of
+    half) and writes against the OpenEXR bindings' (the whole part), and the products: float32 on OpenImageIO's
+    interleaved bands and on the bindings' planes, and the half product's two forms (numpy, and the numba
+    kernel on one thread). Best of
     ``repeats``: wall / CPU ms (CPU above wall: OpenImageIO's codec threads)."""
 
     def timed(fn):
@@ -278,8 +284,8 @@ def io_study(paths: dict, folder: Path, m, repeats: int) -> None:
     rows = {frame: _io_row(src, folder, m, timed) for frame, src in paths.items()}
     names = list(dict.fromkeys(k for r in rows.values() for k in r))
     print()
-    print(f"Where a frame's time goes, in one process (best of {repeats}: wall ms / CPU ms; the half product "
-          "includes copying the three planes):")  # fmt: skip
+    print(f"Where a frame's time goes, in one process (best of {repeats}: wall ms / CPU ms; the products on "
+          "planes include copying the three planes):")  # fmt: skip
     print()
     print("| step | " + " | ".join(rows) + " |")
     print("|---|" + "---:|" * len(rows))

@@ -12,11 +12,19 @@ M = np.array([[1.678017, 0.358028, 0.006568], [0.080992, 0.937324, 0.024012], [-
 HALF_MAX = 65504.0
 
 
+def needs_kernel():
+    """The compiled kernel's module, or a skip where numba or the CPU's F16C is missing."""
+    hk = pytest.importorskip("relight.maths.half_kernels")
+    if not hk.available():
+        pytest.skip("this CPU has no F16C: the numpy form alone relights half")
+    return hk
+
+
 @pytest.fixture(params=["numpy", "numba"])
 def form(request):
     """Each test runs with the numpy form and with the compiled kernel."""
     if request.param == "numba":
-        pytest.importorskip("numba")
+        needs_kernel()
     before = hp.compiled()
     hp.use_compiled(request.param == "numba")
     yield request.param
@@ -76,24 +84,25 @@ def test_agrees_with_the_float32_path_to_one_half_ulp(form):
 
 
 def test_rounding_at_the_edges():
-    pytest.importorskip("numba")
-    from relight.maths import half_kernels as hk
+    hk = needs_kernel()
 
     rng = np.random.default_rng(3)
     tiny, step = 2.0**-24, 2.0**-10
     edges = [0.0, -0.0, tiny / 2, tiny * 0.75, tiny * 1.5, tiny * 2.5, 2.0**-14 - tiny / 2, 2.0**-14]
     edges += [1 + step / 2, 1 + 3 * step / 2, 2 - step / 4, 65504.0, 65519.99, 65520.0, -65520.0, 1e6, 1e-30]
+    # a tie missed by less than float32 can tell: rounded to nearest float32 first, these would round wrong
+    edges += [1 + step / 2 + 2.0**-30, 1 + step / 2 - 2.0**-30, -(1 + 3 * step / 2 + 2.0**-35)]
+    edges += [tiny * 1.5 + 2.0**-60, tiny * 1.5 - 2.0**-60, tiny / 2 + 2.0**-70, 65519.99999999, 2.0**-126 / 3]
     values = np.concatenate([edges, rng.standard_normal(100_000) * 10.0 ** rng.integers(-9, 6, 100_000)])
     with np.errstate(over="ignore"):
         expected = values.astype(np.float16).view(np.uint16)  # numpy: the nearest half, ties to even
-    for fn in (hk.round_to_half_bits, hk.round_block_bits):
-        out = np.empty(values.size, np.uint16)
-        fn(values, out)
-        assert np.array_equal(out, expected), fn.__name__
+    out = np.empty(values.size, np.uint16)
+    hk.round_to_half_bits(values, out)
+    assert np.array_equal(out, expected)
 
 
 def test_the_two_forms_give_the_same_bits():
-    pytest.importorskip("numba")
+    needs_kernel()
     px = halves(50_000, seed=11)
     px[5, 1], px[6, 0], px[7, 2] = np.nan, np.inf, -np.inf
     out = {}

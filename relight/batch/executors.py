@@ -253,6 +253,7 @@ class LocalPool:
         from relight.batch.pool import WorkerPool  # multiprocessing: only for --jobs, not a one-file apply
 
         self.pool = WorkerPool(jobs, threads=threads, initializer=prepare_worker, initargs=(compiled,))
+        self.pool.start()  # now, not at the first frame: the workers' imports overlap the parent's planning
         self.window = 2 * jobs
 
     def submit(self, job: Job) -> Future:
@@ -331,9 +332,9 @@ class DaskCluster:
 
 
 #: Frames per process from which a batch uses the compiled half kernel: numba's start (0.66 s of CPU and
-#: 130 MiB resident here, from its cache) against the numpy form's extra 0.11 s of CPU per 4K half frame
-#: (docs/benchmarks.md, "Shot throughput"): even at 6 4K frames, at about 24 2K ones.
-COMPILE_FROM_FRAMES = 16
+#: 130 MiB resident here, from its cache) against the numpy form's extra 0.17 s of CPU per 4K half frame
+#: (docs/benchmarks.md, "Where a frame's time goes"): even at 4 4K frames, at about 15 2K ones.
+COMPILE_FROM_FRAMES = 8
 
 
 def open_executor(jobs: int, scheduler: str | None, threads: int, planner: Planner, frames: int = 1):

@@ -235,6 +235,12 @@ class WorkerPool:
 
         return ProcessPool(**self._options)
 
+    def start(self) -> None:
+        """Start the workers now (Pebble starts them at the first job otherwise)."""
+        with self._lock:
+            if not self._stopped:
+                self._pebble.active  # noqa: B018  (Pebble's property starts the pool)
+
     def submit(self, fn, /, *args, timeout: float | None = None, **kwargs) -> Future:
         """Run ``fn(*args, **kwargs)`` in a worker; ``timeout`` seconds from when a worker takes it."""
         job = _Job(self._lock, fn, args, kwargs, timeout)

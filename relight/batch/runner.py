@@ -238,14 +238,15 @@ def _execute(todo, planner, options: BatchOptions, manifest, report, planned_her
 
     jobs, scheduler, fail_fast = options.jobs, options.scheduler, options.fail_fast
     jobs = max(1, jobs if scheduler else min(jobs, len(todo)))
-    if jobs > 1 or scheduler is not None:
-        _plan_ahead(todo, planner, planned_here)
-    recipes = {key: r.portable() for key, r in planner.recipes.items() if r.portable() is not None}
+    # the executor first: a pool's workers start (and import) while this process plans
     executor = open_executor(jobs, scheduler, max(1, cores() // jobs), planner, frames=len(todo))
     queue = deque(todo)
     running: dict = {}
     stopped = False
     try:
+        if jobs > 1 or scheduler is not None:
+            _plan_ahead(todo, planner, planned_here)
+        recipes = {key: r.portable() for key, r in planner.recipes.items() if r.portable() is not None}
         while queue or running:
             while queue and len(running) < executor.window:
                 task = queue.popleft()

@@ -1,5 +1,5 @@
 """The back-ends of one file's relight (:func:`relight.files.pipeline.relight_file` chooses): the OpenEXR
-bindings (deep parts, exact 32-bit integers, and half frames whole where they cost less), streamed bands of
+bindings (deep parts, exact 32-bit integers, and half and float frames whole where they cost less), streamed bands of
 a single-part scanline EXR, or the whole image through OpenImageIO and the output policy."""
 
 from __future__ import annotations
@@ -36,13 +36,13 @@ def through_bindings(w: Write, specs, work) -> object:
 
 
 def streamed(w: Write, specs, recipe, groups) -> object:
-    """A single-part scanline EXR relit by one matrix: whole through the bindings in half where that costs
-    less (:func:`whole_half_frame`), else band by band (:func:`relight.files.stream.stream_image`)."""
+    """A single-part scanline EXR relit by one matrix: whole through the bindings where that costs
+    less (:func:`whole_frame`), else band by band (:func:`relight.files.stream.stream_image`)."""
     from relight.files.metadata import channel_formats
     from relight.files.outputs import Overflow, verdict
     from relight.files.stream import stream_image
 
-    if whole_half_frame(specs[0], groups, recipe):  # the OpenEXR bindings, in half: less CPU
+    if whole_frame(specs[0], groups, recipe):  # the OpenEXR bindings: less CPU
         return through_bindings(w, specs, [(recipe, groups)])
     formats = channel_formats(specs[0])
     watch = Overflow() if any(formats[i] == "half" for idx in groups for i in idx) else None
@@ -102,21 +102,26 @@ def whole(w: Write, planner, out_format: str, layers_of) -> object:
     return dataclasses.replace(first, notes=(done.note,)) if done.note else first
 
 
-def whole_half_frame(spec, groups, recipe) -> bool:
+def whole_frame(spec, groups, recipe) -> bool:
     """Whether a streamable EXR part goes whole through the OpenEXR bindings (:func:`relight.files.exr.relight_file`)
-    rather than band by band through OpenImageIO: its relit channels are half and one matrix relights them,
-    and either it is uncompressed or this process gives a frame one thread.
+    rather than band by band through OpenImageIO: one matrix relights it, its relit channels are half or
+    float, and either it is uncompressed or this process gives a frame one thread.
 
-    Measured (docs/benchmarks.md, "Where a frame's CPU goes"): the bindings read and write a 4K half frame
-    with a third to a half of OpenImageIO's CPU time, uncompressed 3 to 5x faster, but their ZIP and PIZ
-    codecs run on one thread, where OpenImageIO's use every thread it has; so with threads to spare a
-    compressed frame streams. The bindings hold the frame whole, in half: half a float32 frame."""
+    Measured (docs/benchmarks.md, "Where a frame's time goes"): the bindings read and write a 4K frame with
+    a third to a half of OpenImageIO's CPU time, uncompressed 2 to 4x faster, but their ZIP and PIZ codecs
+    run on one thread, where OpenImageIO's use every thread it has; so with threads to spare a compressed
+    frame streams. The cost is memory: the bindings hold the frame whole (in its own type), where a stream
+    holds two bands."""
     import OpenImageIO as oiio
 
     from relight.files.metadata import channel_formats
 
     formats = channel_formats(spec)
-    if recipe.matrix is None or not recipe.any_shape or any(formats[i] != "half" for idx in groups for i in idx):
+    if (
+        recipe.matrix is None
+        or not recipe.any_shape
+        or any(formats[i] not in ("half", "float") for idx in groups for i in idx)
+    ):
         return False
     one_thread = oiio.get_int_attribute("exr_threads") == 1
     return one_thread or str(spec.getattribute("compression") or "none") == "none"

@@ -135,6 +135,11 @@ def _relight_flat(channels: dict, names: list[str], recipe, where: str, watch=No
         raise UnsupportedInput(f"{where}: colour channels {', '.join(names)} are sampled differently")
     if _relight_half(arrays, recipe, watch):
         return
+    if getattr(recipe, "matrix", None) is not None and recipe.any_shape and all(a.dtype == np.float32 for a in arrays):
+        from relight.maths.float_product import relight_float_channels
+
+        relight_float_channels(arrays, recipe.matrix, watch=watch)  # on the planes themselves: no band copied
+        return
     height = arrays[0].shape[0]
     step = ROWS if recipe.any_shape else height  # a light map is an image of the part's size
     with np.errstate(over="ignore", invalid="ignore"):  # float -> half overflows to Inf, as OpenImageIO's

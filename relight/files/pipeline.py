@@ -128,53 +128,15 @@ class Recipe:
         return dataclasses.replace(self, plan=None) if self.matrix is not None else None
 
 
-def apply_to_channels(image, channels, m, *, rows: int = 4, watch=None):
+def apply_to_channels(image, channels, m, *, watch=None):
     """``m @ image[..., channels]`` in place for an (H, W, C) array, non-finite values kept (module docstring);
-    ``watch(rgb)``, when given, sees each band's relit colour (an (rows, W, 3) copy).
+    ``watch(rgb)``, when given, sees each band's relit colour. The product is
+    :func:`relight.maths.float_product.relight_float_channels` on the channels' strided views: the colour is
+    not copied out of the image."""
+    from relight.maths.float_product import relight_float_channels
 
-    A band of rows at a time (a copy of one band's colour at most), with numpy rather than numba, whose
-    0.3 s start is more than a whole 4K frame takes here (benchmarks/bench_files.py). A band whose sum is
-    finite holds no NaN or Inf and takes the plain product; only the others look for them.
-    """
-    import math
-
-    import numpy as np
-
-    m = np.asarray(m, dtype=np.float64)
-    diagonal = not np.any(m - np.diag(np.diagonal(m)))
-    gains, mt = np.diagonal(m).astype(image.dtype), m.astype(image.dtype).T
-    idx = list(channels)
-    with np.errstate(all="ignore"):  # a finite value taken past the type's range is Inf, without a warning
-        for y in range(0, image.shape[0], rows):
-            band = image[y : y + rows]
-            rgb = band[..., idx]  # a copy of the band's colour channels
-            if math.isfinite(float(rgb.sum())):
-                if diagonal:
-                    np.multiply(rgb, gains, out=rgb)
-                else:
-                    np.matmul(rgb, mt, out=rgb)
-            else:
-                _keeping_non_finite(rgb, gains if diagonal else mt, diagonal)
-            if watch is not None:
-                watch(rgb)
-            band[..., idx] = rgb
+    relight_float_channels([image[..., c] for c in channels], m, watch=watch)
     return image
-
-
-def _keeping_non_finite(rgb, m, diagonal: bool) -> None:
-    """The product of a band that holds NaN or Inf: those values as they were (diagonal), or those
-    pixels' colour as it was (a full matrix, which would spread them over the pixel's channels)."""
-    import numpy as np
-
-    before = rgb.copy()
-    keep = ~np.isfinite(before)
-    if not diagonal:
-        keep = np.broadcast_to(keep.any(axis=-1, keepdims=True), keep.shape)
-    if diagonal:
-        np.multiply(rgb, m, out=rgb)
-    else:
-        np.matmul(before, m, out=rgb)
-    np.copyto(rgb, before, where=keep)
 
 
 def _per_pixel(pixels, idx: list[int], relight, watch=None) -> None:

@@ -3,9 +3,9 @@
 Half frames are relit in their own type: the three colour channels (planes of an EXR read by the OpenEXR
 bindings, or the interleaved channels of a band of scanlines) are decoded, multiplied and rounded back to
 half in one pass, with no float32 copy of the frame. Two forms compute the same bits:
-:mod:`relight.maths.half_kernels` (numba; one pass, a block at a time) once :func:`use_compiled` has turned
-it on (a batch's workers and a batch run in process, which pay numba's start once for many frames), and
-numpy here otherwise (a one-file ``relight apply`` never imports numba).
+:mod:`relight.maths.half_kernels` (numba, on the CPU's F16C half conversions; one pass) once :func:`use_compiled`
+has turned it on (a batch's workers and a batch run in process, which pay numba's start once for many
+frames) and the CPU can run it, and numpy here otherwise (a one-file ``relight apply`` never imports numba).
 
 **Rounding policy.** Each half input is exact in float64; the product is summed in float64, in the
 order ``(m0 r + m1 g) + m2 b`` (a diagonal matrix: ``m0 r`` alone); the sum is rounded once to the nearest
@@ -46,7 +46,7 @@ def use_compiled(on: bool = True, *, when_used: bool = False) -> None:
 
 def _kernel():
     """The compiled kernel, loaded (and warmed up) at its first use; None, and numpy from then on, where
-    numba cannot load or compile it."""
+    numba cannot load or compile it or the CPU has no F16C."""
     if not _STATE.get("loaded"):
         try:
             from . import half_kernels

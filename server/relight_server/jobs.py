@@ -46,12 +46,14 @@ from .limits import Limits
 PLANNER_CACHE = 32
 
 #: A job's peak memory per byte of its pixels decoded as float32 (all parts and MIP levels), by how the file
-#: is relit: a single-part scanline EXR streamed band by band (a bounded band, about 27 MiB); a whole image
-#: read and relit by one matrix; a whole image relit through its encoding (sRGB PNG/JPEG: linearised, relit,
-#: encoded back) or per pixel. The largest measured peak RSS over decoded bytes x1.25, from
-#: ``python benchmarks/bench_server.py --memory-model`` (2048x2048 and 4096x4096 frames: EXR streamed
-#: 0.11-0.44; TIFF, HDR 2.00; per pixel, smits1999 on EXR 4.0; PNG 6.25-8.00, JPEG 8.00).
-WORKING_MEMORY = {"streamed": 0.55, "matrix": 2.5, "encoded": 10.0}
+#: is relit: a single-part scanline EXR streamed band by band (a bounded band, about 27 MiB), or held whole
+#: in its own type by the OpenEXR bindings (:func:`relight.files.backends.whole_frame`: uncompressed, or a
+#: worker of one thread); a whole image read and relit by one matrix; a whole image relit through its
+#: encoding (sRGB PNG/JPEG: linearised, relit, encoded back) or per pixel. The largest measured peak RSS
+#: over decoded bytes x1.25, from ``python benchmarks/bench_server.py --memory-model`` (2048x2048 and
+#: 4096x4096 frames: EXR streamed 0.10-0.44, whole 0.59-1.02; TIFF, HDR 2.00; per pixel, smits1999 on EXR
+#: 4.0; PNG 6.25-8.00, JPEG 8.00).
+WORKING_MEMORY = {"streamed": 0.55, "whole": 1.3, "matrix": 2.5, "encoded": 10.0}
 
 _LIMITS: Limits | None = None
 #: The shared slots (multiprocessing RawArrays from the server, one entry per job running at once): cancel
@@ -280,10 +282,13 @@ def decoded_bytes(specs) -> int:
 def working_memory(format_name: str, specs, recipe) -> tuple[int, str]:
     """The estimated peak memory of relighting this file (bytes) and how it is relit (a key of
     :data:`WORKING_MEMORY`); ``recipe`` is the plan of its first colour part, or None."""
+    from relight.files.backends import whole_frame
     from relight.files.stream import streamable
 
     if recipe is not None and recipe.matrix is not None:
-        how = "streamed" if streamable(format_name, specs) else "matrix"
+        how = "matrix"
+        if streamable(format_name, specs):  # every channel half or float: whole_frame asks only the rest
+            how = "whole" if whole_frame(specs[0], (), recipe) else "streamed"
     else:
         how = "encoded" if recipe is not None else "matrix"
     return int(decoded_bytes(specs) * WORKING_MEMORY[how]), how
@@ -303,7 +308,8 @@ def check_memory(path: str, format_name: str, specs, planner, limits: Limits) ->
     need, how = working_memory(format_name, specs, recipe)
     budget = imagesize_mb(limits) << 20
     if need > budget:
-        ways = {"streamed": "streamed", "matrix": "read whole", "encoded": "relit through its encoding"}
+        ways = {"streamed": "streamed", "whole": "read whole", "matrix": "read whole"}
+        ways["encoded"] = "relit through its encoding"
         raise LimitExceeded(
             f"relighting the file would take about {need >> 20} MiB ({decoded_bytes(specs) >> 20} MiB of pixels "
             f"as float32 in {len(specs)} part(s) and MIP level(s), {ways[how]}); a worker allows {budget >> 20} MiB"
