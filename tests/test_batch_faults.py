@@ -269,6 +269,27 @@ def test_the_pool_survives_a_worker_killed_while_idle_and_cancels_exactly(tmp_pa
         pool.stop()
 
 
+def _mark(path):
+    open(path, "w").close()
+
+
+def test_started_workers_run_their_initializer_before_any_job(tmp_path):
+    """``start()`` spawns the workers at once (Pebble waits for the first job): a batch's workers import while
+    its parent plans."""
+    from relight.batch.pool import WorkerPool
+
+    pool = WorkerPool(2, threads=1, initializer=_mark, initargs=(str(tmp_path / "started"),))
+    try:
+        pool.start()
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "started").exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert (tmp_path / "started").exists() and len(pool.pids()) == 2  # no job was submitted
+        assert isinstance(pool.submit(_pid).result(timeout=60), int)
+    finally:
+        pool.stop()
+
+
 def _fail_once(marker):
     if not os.path.exists(marker):
         open(marker, "w").close()

@@ -691,6 +691,38 @@ def test_stream_equals_read_relight_write(tmp_path):
     assert streamed.spec.getattribute("compression") == "zip"
 
 
+def test_a_float_frame_held_whole_or_streamed_is_relit_to_the_same_bits(tmp_path, monkeypatch):
+    """An uncompressed float frame goes whole through the OpenEXR bindings, a ZIP one (threads to spare)
+    band by band through OpenImageIO: one product (relight.maths.float_product) on planes and on
+    interleaved views, the same bits, NaN and Inf kept."""
+    from relight.files import exr
+    from relight.files.pipeline import Planner, relight_file
+    from relight.files.task import Task
+    from relight.request import RelightRequest
+
+    if oiio.get_int_attribute("exr_threads") == 1:
+        pytest.skip("with one thread every frame goes whole through the bindings")
+    px = (np.random.default_rng(3).random((37, 70, 3)) * 4).astype(np.float32)
+    px[3, 4, 1], px[5, 6, 0] = np.nan, np.inf
+    whole = []
+    real = exr.relight_file
+    monkeypatch.setattr(exr, "relight_file", lambda src, *a, **k: whole.append(Path(src).name) or real(src, *a, **k))
+    planner = Planner(RelightRequest("D65", "A", method="bilinear").checked(files=False))
+    out = {}
+    for comp in ("none", "zip"):
+        spec = oiio.ImageSpec(70, 37, 3, "float")
+        spec.attribute("compression", comp)
+        src = tmp_path / f"{comp}.exr"
+        o = oiio.ImageOutput.create(str(src))
+        assert o.open(str(src), spec) and o.write_image(px) and o.close()
+        relight_file(Task(0, src, tmp_path / f"{comp}.out.exr"), planner)
+        out[comp] = rio.read_image(tmp_path / f"{comp}.out.exr").parts[0].pixels
+    assert whole == ["none.exr"]
+    assert np.array_equal(out["none"].view(np.uint32), out["zip"].view(np.uint32))
+    assert np.array_equal(out["none"][3, 4].view(np.uint32), px[3, 4].view(np.uint32))  # the pixel as it was
+    assert not np.allclose(out["none"][0, 0], px[0, 0])  # and the others relit
+
+
 def test_stream_failure_leaves_nothing(tmp_path):
     src = tmp_path / "in.exr"
     _scanline_exr(src)

@@ -332,8 +332,8 @@ class DaskCluster:
 
 
 #: Frames per process from which a batch uses the compiled half kernel: numba's start (0.66 s of CPU and
-#: 130 MiB resident here, from its cache) against the numpy form's extra 0.17 s of CPU per 4K half frame
-#: (docs/benchmarks.md, "Where a frame's time goes"): even at 4 4K frames, at about 15 2K ones.
+#: 130 MiB resident here, from its cache) against the numpy form's extra 0.16 s of CPU per 4K half frame
+#: (docs/benchmarks.md, Run 10, "Where a frame's time goes"): even at 5 4K frames, at about 17 2K ones.
 COMPILE_FROM_FRAMES = 8
 
 

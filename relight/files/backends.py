@@ -1,6 +1,6 @@
 """The back-ends of one file's relight (:func:`relight.files.pipeline.relight_file` chooses): the OpenEXR
-bindings (deep parts, exact 32-bit integers, and half and float frames whole where they cost less), streamed bands of
-a single-part scanline EXR, or the whole image through OpenImageIO and the output policy."""
+bindings (deep parts, exact 32-bit integers, and half and float frames whole where they cost less),
+streamed bands of a single-part scanline EXR, or the whole image through OpenImageIO and the output policy."""
 
 from __future__ import annotations
 
@@ -108,10 +108,9 @@ def whole_frame(spec, groups, recipe) -> bool:
     float, and either it is uncompressed or this process gives a frame one thread.
 
     Measured (docs/benchmarks.md, "Where a frame's time goes"): the bindings read and write a 4K frame with
-    a third to a half of OpenImageIO's CPU time, uncompressed 2 to 4x faster, but their ZIP and PIZ codecs
-    run on one thread, where OpenImageIO's use every thread it has; so with threads to spare a compressed
-    frame streams. The cost is memory: the bindings hold the frame whole (in its own type), where a stream
-    holds two bands."""
+    a third to a half of OpenImageIO's CPU time, but their ZIP and PIZ codecs run on one thread, where
+    OpenImageIO's use every thread it has; so with threads to spare a compressed frame streams. The cost is
+    memory: the bindings hold the frame whole (in its own type), where a stream holds two bands."""
     import OpenImageIO as oiio
 
     from relight.files.metadata import channel_formats

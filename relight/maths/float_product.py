@@ -4,8 +4,8 @@ The float counterpart of :mod:`relight.maths.half_product`: the channels are thr
 planes (the OpenEXR bindings' channels) or strided views of one interleaved image (OpenImageIO's). Each
 output channel is summed into a scratch row of its own, in the channels' type (float32 for a file's
 pixels), in the order ``(m0 r + m1 g) + m2 b`` with the matrix rounded to that type; then the three are
-copied back. Planes need no copy of the colour into an interleaved band, which is what made numpy's
-``matmul`` path four times slower on the bindings' planes (``benchmarks/bench_shot.py --io``).
+copied back. Planes need no copy of the colour into an interleaved band first, as a ``matmul`` would
+(``benchmarks/bench_files.py --io`` times both layouts).
 
 **Non-finite values**, as :mod:`relight.files.pipeline` says. A NaN or Inf input makes every output it
 enters non-finite (0 x Inf is NaN), so a band whose relit sums are finite held none and is done; only

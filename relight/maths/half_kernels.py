@@ -13,11 +13,12 @@ half conversions (x86's F16C: ``vcvtph2ps``, ``vcvtps2ph``), reached through thr
   nearest the float64 sum, ties to even, as numpy's float64-to-half conversion gives it.
 
 It replaced a kernel that decoded through a table of every half's float64 value and rounded with float64
-arithmetic: 2.5x faster on a 4K frame (``benchmarks/bench_shot.py --io``), the same bits. No ``fastmath``:
-the rounding relies on IEEE order of operations and no fused multiply-add. A CPU without F16C (or numba
-told to compile for a generic one) cannot lower the intrinsics: :func:`available` says so, and
-:mod:`relight.maths.half_product` keeps its numpy form, which computes the same bits. The cache goes where
-:mod:`relight.maths.numba_cache` says, never into the package.
+arithmetic: 2.2x faster on a 4K frame (``benchmarks/bench_files.py --io``: 36 against 78 ms), the same
+bits. No ``fastmath``: the rounding relies on IEEE order of operations and no fused multiply-add.
+
+A CPU without F16C (or numba told to compile for a generic one) cannot lower the intrinsics:
+:func:`available` says so, and :mod:`relight.maths.half_product` keeps its numpy form, which computes the
+same bits. The cache goes where :mod:`relight.maths.numba_cache` says, never into the package.
 """
 
 from __future__ import annotations
