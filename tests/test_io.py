@@ -723,6 +723,30 @@ def test_a_float_frame_held_whole_or_streamed_is_relit_to_the_same_bits(tmp_path
     assert not np.allclose(out["none"][0, 0], px[0, 0])  # and the others relit
 
 
+@pytest.mark.parametrize("pixel_type", ["half", "float"])
+def test_a_truncated_frame_held_whole_is_one_clear_error(tmp_path, capfd, pixel_type):
+    """An uncompressed frame goes whole through the OpenEXR bindings, which print a damaged file's warnings
+    and leave its pixels out: relight says it in one line, the library says nothing, nothing is left."""
+    from relight.errors import InputError
+    from relight.files.pipeline import Planner, relight_file
+    from relight.files.task import Task
+    from relight.request import RelightRequest
+
+    spec = oiio.ImageSpec(64, 48, 3, pixel_type)
+    spec.attribute("compression", "none")
+    good, bad = tmp_path / "good.exr", tmp_path / "bad.exr"
+    o = oiio.ImageOutput.create(str(good))
+    assert o.open(str(good), spec) and o.write_image(np.full((48, 64, 3), 0.5, np.float32)) and o.close()
+    bad.write_bytes(good.read_bytes()[: good.stat().st_size * 2 // 3])
+    planner = Planner(RelightRequest("D65", "A").checked(files=False))
+    capfd.readouterr()
+    with pytest.raises(InputError) as info:
+        relight_file(Task(0, bad, tmp_path / "out.exr"), planner)
+    assert str(info.value) == f"{bad}: damaged or truncated EXR: the OpenEXR library cannot read its pixels"
+    assert capfd.readouterr() == ("", "")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.exr", "good.exr"]
+
+
 def test_stream_failure_leaves_nothing(tmp_path):
     src = tmp_path / "in.exr"
     _scanline_exr(src)

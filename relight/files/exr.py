@@ -89,9 +89,12 @@ def _read_bindings(src: Path):
     import OpenEXR
     import OpenImageIO as oiio
 
+    from relight.files.luminance_chroma import quiet_library
+
     threads = max(1, oiio.get_int_attribute("exr_threads") or os.cpu_count() or 1)  # the pool's share
     try:
-        return OpenEXR.File(str(src), separate_channels=True, num_threads=threads)
+        with quiet_library():  # a damaged file's warnings: the one line the user gets is relight's
+            return OpenEXR.File(str(src), separate_channels=True, num_threads=threads)
     except (RuntimeError, ValueError, OSError) as exc:  # the bindings' errors for a damaged file
         raise InputError(f"{src}: damaged or truncated EXR: cannot read pixels: {safe_text(exc, limit=300)}") from None
 
@@ -308,8 +311,9 @@ def relight_file(
     if all(spec.deep for spec in specs):
         return _relight_all_deep(src, path, specs, work, overwrite, tags, attributes, allow, on_written)
     exr, watch = _read_bindings(src), Overflow()
-    if len(exr.parts) != len(specs):
-        raise InputError(f"{src}: the OpenEXR library reads {len(exr.parts)} parts, OpenImageIO {len(specs)}")
+    if len(exr.parts) != len(specs):  # the bindings leave out the parts whose pixels they cannot decode
+        read = f"reads {len(exr.parts)} of its {len(specs)} parts" if exr.parts else "cannot read its pixels"
+        raise InputError(f"{src}: damaged or truncated EXR: the OpenEXR library {read}")
     for k, (part, spec, job, tag) in enumerate(zip(exr.parts, specs, work, tags, strict=True)):
         if job is not None:
             recipe, groups = job

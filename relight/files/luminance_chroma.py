@@ -85,7 +85,12 @@ def decode(channels: dict, chromaticities=None) -> dict:
 @contextlib.contextmanager
 def quiet_library():
     """The OpenEXR library prints a damaged file's warnings and decoder errors on standard output and error:
-    keep them off both (the error relight raises is the one line the user gets)."""
+    keep them off both (the error relight raises is the one line the user gets): the C library's (what it
+    left in their buffers is flushed into the null device too) and Python's (the bindings print through
+    ``sys.stdout``)."""
+    import ctypes
+    import io
+
     sys.stdout.flush()
     sys.stderr.flush()
     saved = [os.dup(1), os.dup(2)]
@@ -93,8 +98,10 @@ def quiet_library():
         with open(os.devnull, "wb") as null:
             os.dup2(null.fileno(), 1)
             os.dup2(null.fileno(), 2)
-        yield
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            yield
     finally:
+        ctypes.CDLL(None).fflush(None)  # C stdio's buffers (a redirected stdout is not line-buffered)
         for fd, copy in zip((1, 2), saved, strict=True):
             os.dup2(copy, fd)
             os.close(copy)
