@@ -254,7 +254,10 @@ def _io_row(src: Path, folder: Path, m, timed) -> dict:
             lambda: relight_float_channels([p.copy() for p in planes], m)
         )
     if planes[0].dtype == np.float16:
-        for on, name in ((False, "half product, numpy"), (True, "half product, numba (1 thread)")):
+        from relight.maths.half_kernels import available
+
+        forms = ((False, "half product, numpy"), (True, "half product, numba (1 thread)"))
+        for on, name in forms if available() else forms[:1]:  # the compiled form needs F16C
             half_product.use_compiled(on)
             if on:
                 import numba

@@ -280,6 +280,25 @@ def test_half_values_relit_past_65504_are_an_overflow(tmp_path, capsys, layout):
     np.testing.assert_allclose(got[3:, :, 0], 0.6, rtol=1e-3)
 
 
+@pytest.mark.parametrize("compression", ["zip", "none"])  # streamed, and held whole by the OpenEXR bindings
+def test_a_float_layer_past_65504_is_no_overflow_beside_a_half_one(tmp_path, capsys, compression):
+    """Only a half channel can overflow: float RGB relit to 72000 beside a half ``diffuse`` layer is no loss,
+    whichever way the file is relit."""
+    pixels = np.full((8, 8, 6), 0.5, np.float32)
+    pixels[0, :2, 0] = 60000.0
+    spec = oiio.ImageSpec(8, 8, 6, "float")
+    spec.channelnames = ("R", "G", "B", "diffuse.R", "diffuse.G", "diffuse.B")
+    spec.channelformats = (oiio.FLOAT,) * 3 + (oiio.HALF,) * 3
+    spec.attribute("compression", compression)
+    src, out = tmp_path / "in.exr", tmp_path / "out.exr"
+    o = oiio.ImageOutput.create(str(src))
+    assert o.open(str(src), spec) and o.write_image(pixels) and o.close()
+    gain = ["--from", "1,1,1", "--to", "1.2,1,1", "--method", "classical", "--space", "lin_rec709"]
+    assert apply(capsys, src, "-o", out, *gain) == (0, [])
+    _, got = read(out)
+    assert got[0, 0, 0] == 72000.0 and got[3, 3, 3] == np.float32(np.float16(0.6))
+
+
 @pytest.mark.parametrize("layout", ["streamed", "tiled"])
 def test_non_finite_inputs_are_no_overflow(tmp_path, capsys, layout):
     """A half file holding Inf and NaN and values up to 65504, relit by gains below 1: nothing is lost."""

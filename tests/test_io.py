@@ -723,6 +723,84 @@ def test_a_float_frame_held_whole_or_streamed_is_relit_to_the_same_bits(tmp_path
     assert not np.allclose(out["none"][0, 0], px[0, 0])  # and the others relit
 
 
+def test_a_dwaa_frame_held_whole_is_written_lossless_without_its_dwa_level(tmp_path):
+    """With one thread a compressed frame goes whole through the OpenEXR bindings; a lossy DWAA input is
+    written ZIP (the header policy) and, as OpenImageIO's writer does, without ``dwaCompressionLevel``."""
+    import OpenEXR
+
+    from relight.files.pipeline import Planner, relight_file
+    from relight.files.task import Task
+    from relight.request import RelightRequest
+
+    src = tmp_path / "dwaa.exr"
+    spec = oiio.ImageSpec(64, 48, 3, "float")
+    spec.attribute("compression", "dwaa:45")
+    o = oiio.ImageOutput.create(str(src))
+    assert o.open(str(src), spec) and o.write_image(np.full((48, 64, 3), 0.5, np.float32)) and o.close()
+    assert "dwaCompressionLevel" in OpenEXR.File(str(src), header_only=True).header()
+    threads = oiio.get_int_attribute("exr_threads")
+    oiio.attribute("exr_threads", 1)
+    try:
+        relight_file(Task(0, src, tmp_path / "out.exr"), Planner(RelightRequest("D65", "A").checked(files=False)))
+    finally:
+        oiio.attribute("exr_threads", threads)
+    header = OpenEXR.File(str(tmp_path / "out.exr"), header_only=True).header()
+    assert header["compression"] == OpenEXR.ZIP_COMPRESSION and "dwaCompressionLevel" not in header
+
+
+def test_a_frame_too_large_to_hold_whole_under_an_address_space_limit_streams():
+    """A service worker's address-space limit: a frame goes whole only while it fits in half of it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import resource, OpenImageIO as oiio\n"
+        "from relight.files.backends import fits_whole\n"
+        "small, big = oiio.ImageSpec(3840, 2160, 3, 'float'), oiio.ImageSpec(12288, 6480, 4, 'float')\n"
+        "print(fits_whole(small), fits_whole(big))\n"
+        "resource.setrlimit(resource.RLIMIT_AS, (2 << 30, resource.getrlimit(resource.RLIMIT_AS)[1]))\n"
+        "print(fits_whole(small), fits_whole(big))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["True", "True", "True", "False"]  # 1.66 GB held whole: over 1 GiB
+
+
+def test_the_library_is_quiet_while_any_thread_reads_and_heard_again_after():
+    """Two threads' quiet spells overlapping (A in, B in, A out, B out): the outputs come back only when the
+    last leaves, and they are the real ones."""
+    import os
+    import sys
+    import threading
+
+    from relight.files.luminance_chroma import quiet_library
+
+    before, out = os.fstat(1), sys.stdout
+    a_in, b_in, a_out = threading.Event(), threading.Event(), threading.Event()
+    seen = {}
+
+    def a():
+        with quiet_library():
+            a_in.set()
+            b_in.wait(10)
+        a_out.set()
+
+    def b():
+        a_in.wait(10)
+        with quiet_library():
+            b_in.set()
+            a_out.wait(10)
+            seen["quiet after A left"] = sys.stdout is not out and os.fstat(1).st_ino != before.st_ino
+
+    threads = [threading.Thread(target=a), threading.Thread(target=b)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(20)
+    assert seen == {"quiet after A left": True}
+    assert sys.stdout is out and (os.fstat(1).st_dev, os.fstat(1).st_ino) == (before.st_dev, before.st_ino)
+
+
 @pytest.mark.parametrize("pixel_type", ["half", "float"])
 def test_a_truncated_frame_held_whole_is_one_clear_error(tmp_path, capfd, pixel_type):
     """An uncompressed frame goes whole through the OpenEXR bindings, which print a damaged file's warnings

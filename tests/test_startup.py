@@ -103,8 +103,8 @@ def test_numba_caches_outside_the_package(tmp_path):
     before = {p for p in package.rglob("*") if p.suffix in (".nbi", ".nbc")}
     code = (
         "import os, numpy as np\n"
-        "from relight.maths import half_product\n"
-        "half_product.use_compiled(True)\n"
+        "from relight.maths import kernels\n"  # a cached kernel any CPU compiles (the half one needs F16C)
+        "kernels.apply_matrix(np.ones((4, 3)), np.eye(3), np.empty((4, 3)))\n"
         "import numba\n"
         "print(os.environ['NUMBA_CACHE_DIR'], numba.config.CACHE_DIR)\n"
     )

@@ -8,6 +8,11 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+#: Peak memory of a frame held whole by the OpenEXR bindings, per byte of it decoded as float32: the
+#: largest measured, x1.25 (``python benchmarks/bench_server.py --memory-model``: 0.59-1.02, uncompressed
+#: half and float frames, 2K and 4K).
+WHOLE_MEMORY = 1.3
+
 
 @dataclass(frozen=True)
 class Write:
@@ -45,16 +50,17 @@ def streamed(w: Write, specs, recipe, groups) -> object:
     if whole_frame(specs[0], groups, recipe):  # the OpenEXR bindings: less CPU
         return through_bindings(w, specs, [(recipe, groups)])
     formats = channel_formats(specs[0])
-    watch = Overflow() if any(formats[i] == "half" for idx in groups for i in idx) else None
+    halves = [any(formats[i] == "half" for i in idx) for idx in groups]  # only a half channel can overflow
+    watch = Overflow() if any(halves) else None
     notes = []
     in_half = set(formats) == {"half"}  # bands read as half, relit in half (one rounding, as above)
 
     def relight_band(band):
-        for idx in groups:
+        for idx, half in zip(groups, halves, strict=True):
             if in_half:
                 _relight_half_band(band, idx, recipe, watch)
             else:
-                recipe.apply(band, idx, watch)
+                recipe.apply(band, idx, watch if half else None)
 
     def before_commit():  # the whole file is counted: refused now, nothing is left behind
         notes.append(verdict(watch.losses() if watch else [], w.allow, w.task.output))
@@ -105,7 +111,8 @@ def whole(w: Write, planner, out_format: str, layers_of) -> object:
 def whole_frame(spec, groups, recipe) -> bool:
     """Whether a streamable EXR part goes whole through the OpenEXR bindings (:func:`relight.files.exr.relight_file`)
     rather than band by band through OpenImageIO: one matrix relights it, its relit channels are half or
-    float, and either it is uncompressed or this process gives a frame one thread.
+    float, either it is uncompressed or this process gives a frame one thread, and held whole it fits in
+    half this process's address-space limit (a service worker's: :func:`fits_whole`).
 
     Measured (docs/benchmarks.md, "Where a frame's time goes"): the bindings read and write a 4K frame with
     a third to a half of OpenImageIO's CPU time, but their ZIP and PIZ codecs run on one thread, where
@@ -123,7 +130,17 @@ def whole_frame(spec, groups, recipe) -> bool:
     ):
         return False
     one_thread = oiio.get_int_attribute("exr_threads") == 1
-    return one_thread or str(spec.getattribute("compression") or "none") == "none"
+    return (one_thread or str(spec.getattribute("compression") or "none") == "none") and fits_whole(spec)
+
+
+def fits_whole(spec) -> bool:
+    """Whether a part held whole (:data:`WHOLE_MEMORY` times its pixels as float32) takes at most half this
+    process's address-space limit, the service's budget for a job; with no limit, yes. A frame that does
+    not fit streams, in two bands."""
+    import resource
+
+    limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+    return limit == resource.RLIM_INFINITY or spec.width * spec.height * spec.nchannels * 4 * WHOLE_MEMORY <= limit / 2
 
 
 def _relight_half_band(band, idx, recipe, watch) -> None:

@@ -122,6 +122,8 @@ def _edit_header(header: dict, spec, color_interop_id, attributes) -> None:
             value = _bindings_compression(value)
         if not name.startswith("oiio:") and (name not in before or _values_differ(before[name], value)):
             header[_EXR_NAMES.get(name, name)] = value
+    if not str(after.get("compression", "")).startswith("dwa"):  # a DWA input written otherwise: no DWA level
+        header.pop("dwaCompressionLevel", None)
 
 
 def _bindings_compression(name: str):
@@ -310,7 +312,10 @@ def relight_file(
     tags = [None] * len(specs) if tags is None else tags
     if all(spec.deep for spec in specs):
         return _relight_all_deep(src, path, specs, work, overwrite, tags, attributes, allow, on_written)
+    first = next((job[0] for job in work if job), None)
+    checkpoint = getattr(first, "checkpoint", None) or (lambda: None)  # where a cancelled service job stops
     exr, watch = _read_bindings(src), Overflow()
+    checkpoint()
     if len(exr.parts) != len(specs):  # the bindings leave out the parts whose pixels they cannot decode
         read = f"reads {len(exr.parts)} of its {len(specs)} parts" if exr.parts else "cannot read its pixels"
         raise InputError(f"{src}: damaged or truncated EXR: the OpenEXR library {read}")
@@ -323,6 +328,7 @@ def relight_file(
                 relight(part.channels, names, recipe, f"{src} (part {k})", _watch(spec, idx, watch))
         _edit_header(part.header, spec, tag, attributes)
     note = verdict(watch.losses(), allow, path)  # refused before anything is written
+    checkpoint()
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as stream:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -82,29 +83,54 @@ def decode(channels: dict, chromaticities=None) -> dict:
     return {"R": r.astype(np.float32), "G": g.astype(np.float32), "B": b.astype(np.float32)}
 
 
+_QUIET = {"lock": threading.Lock(), "depth": 0, "saved": None}
+
+
 @contextlib.contextmanager
 def quiet_library():
     """The OpenEXR library prints a damaged file's warnings and decoder errors on standard output and error:
-    keep them off both (the error relight raises is the one line the user gets): the C library's (what it
-    left in their buffers is flushed into the null device too) and Python's (the bindings print through
-    ``sys.stdout``)."""
+    keep them off both (the error relight raises is the one line the user gets): the C library's and
+    Python's (the bindings print through ``sys.stdout``). Threads share one quiet spell: the first in
+    silences, the last out restores; C stdio's buffers are flushed on the way in (into the real outputs)
+    and on the way out (into the null device)."""
+    with _QUIET["lock"]:
+        if not _QUIET["depth"]:
+            _silence()
+        _QUIET["depth"] += 1
+    try:
+        yield
+    finally:
+        with _QUIET["lock"]:
+            _QUIET["depth"] -= 1
+            if not _QUIET["depth"]:
+                _restore()
+
+
+def _flush_all() -> None:
     import ctypes
-    import io
 
     sys.stdout.flush()
     sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
-            os.dup2(null.fileno(), 2)
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            yield
-    finally:
-        ctypes.CDLL(None).fflush(None)  # C stdio's buffers (a redirected stdout is not line-buffered)
-        for fd, copy in zip((1, 2), saved, strict=True):
-            os.dup2(copy, fd)
-            os.close(copy)
+    ctypes.CDLL(None).fflush(None)  # C stdio's buffers (a redirected stdout is not line-buffered)
+
+
+def _silence() -> None:
+    import io
+
+    _flush_all()
+    _QUIET["saved"] = ([os.dup(1), os.dup(2)], sys.stdout, sys.stderr)
+    with open(os.devnull, "wb") as null:
+        os.dup2(null.fileno(), 1)
+        os.dup2(null.fileno(), 2)
+    sys.stdout, sys.stderr = io.StringIO(), io.StringIO()
+
+
+def _restore() -> None:
+    fds, sys.stdout, sys.stderr = _QUIET["saved"]
+    _flush_all()  # what the library left in C stdio's buffers: into the null device
+    for fd, copy in zip((1, 2), fds, strict=True):
+        os.dup2(copy, fd)
+        os.close(copy)
 
 
 def _read(path):

@@ -123,6 +123,10 @@ class Recipe:
         else:
             _per_pixel(pixels, list(channels), self.plan.apply, watch)
 
+    def checkpoint(self) -> None:
+        """Where a relight that is not done through :meth:`apply` may stop (a frame held whole, between its
+        read, its relight and its write): nothing here; the service's recipes stop a cancelled job."""
+
     def portable(self) -> Recipe | None:
         """A copy that can go to another process, or None."""
         return dataclasses.replace(self, plan=None) if self.matrix is not None else None

@@ -38,6 +38,7 @@ from relight.errors import (
     UsageError,
     safe_text,
 )
+from relight.files.backends import WHOLE_MEMORY
 from relight.request import RelightRequest
 
 from .limits import Limits
@@ -48,12 +49,12 @@ PLANNER_CACHE = 32
 #: A job's peak memory per byte of its pixels decoded as float32 (all parts and MIP levels), by how the file
 #: is relit: a single-part scanline EXR streamed band by band (a bounded band, about 27 MiB), or held whole
 #: in its own type by the OpenEXR bindings (:func:`relight.files.backends.whole_frame`: uncompressed, or a
-#: worker of one thread); a whole image read and relit by one matrix; a whole image relit through its
-#: encoding (sRGB PNG/JPEG: linearised, relit, encoded back) or per pixel. The largest measured peak RSS
-#: over decoded bytes x1.25, from ``python benchmarks/bench_server.py --memory-model`` (2048x2048 and
-#: 4096x4096 frames: EXR streamed 0.10-0.44, whole 0.59-1.02; TIFF, HDR 2.00; per pixel, smits1999 on EXR
-#: 4.0; PNG 6.25-8.00, JPEG 8.00).
-WORKING_MEMORY = {"streamed": 0.55, "whole": 1.3, "matrix": 2.5, "encoded": 10.0}
+#: worker of one thread, when it fits); a whole image read and relit by one matrix; a whole image relit
+#: through its encoding (sRGB PNG/JPEG: linearised, relit, encoded back) or per pixel. The largest measured
+#: peak RSS over decoded bytes x1.25, from ``python benchmarks/bench_server.py --memory-model`` (2048x2048
+#: and 4096x4096 frames: EXR streamed 0.10-0.44, whole 0.59-1.02; TIFF, HDR 2.00; per pixel, smits1999 on
+#: EXR 4.0; PNG 6.25-8.00, JPEG 8.00).
+WORKING_MEMORY = {"streamed": 0.55, "whole": WHOLE_MEMORY, "matrix": 2.5, "encoded": 10.0}
 
 _LIMITS: Limits | None = None
 #: The shared slots (multiprocessing RawArrays from the server, one entry per job running at once): cancel
@@ -335,6 +336,9 @@ def _cancellable():
             for y in range(0, rows, CANCEL_ROWS):
                 cancel_point()
                 super().apply(pixels[y : y + CANCEL_ROWS], channels, watch)
+
+        def checkpoint(self) -> None:
+            cancel_point()
 
     class CancellablePlanner(Planner):
         def recipe(self, *args, **kwargs):

@@ -83,3 +83,24 @@ def test_worker_caches_stay_bounded_after_500_light_pairs(worker, tmp_path):
     assert info.misses == 500 and info.currsize == jobs.PLANNER_CACHE
     caches = [o for o in gc.get_objects() if isinstance(o, LRU)]
     assert all(len(c) <= c.maxsize for c in caches), [(len(c), c.maxsize) for c in caches]
+
+
+def test_a_cancelled_job_stops_a_frame_held_whole(monkeypatch, tmp_path):
+    """An uncompressed frame goes whole through the OpenEXR bindings, not band by band through the recipe:
+    the service's recipe still stops it (after the read), and nothing is written."""
+    from relight.files.pipeline import relight_file
+    from relight.files.task import Task
+
+    spec = oiio.ImageSpec(64, 48, 3, "float")
+    spec.attribute("compression", "none")
+    src = tmp_path / "in.exr"
+    out = oiio.ImageOutput.create(str(src))
+    assert out.open(str(src), spec) and out.write_image(np.full((48, 64, 3), 0.5, np.float32)) and out.close()
+    planner = jobs._planner(RelightRequest("D65", "A").checked(files=False))
+    monkeypatch.setattr(jobs, "_SLOT", 0)
+    monkeypatch.setattr(jobs, "_CANCEL", [0])
+    relight_file(Task(0, src, tmp_path / "kept.exr"), planner)  # not cancelled: relit
+    monkeypatch.setattr(jobs, "_CANCEL", [1])
+    with pytest.raises(jobs.JobCancelled):
+        relight_file(Task(0, src, tmp_path / "stopped.exr"), planner)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.exr", "kept.exr"]
