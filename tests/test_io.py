@@ -918,29 +918,3 @@ def test_read_layout_tells_parts_from_mip_levels(tmp_path, rng):
     assert fmt == "openexr" and [s.index for s in subimages] == [0, 1, 2]
     assert [s.levels for s in subimages] == [[(40, 24)]] * 3
     assert subimages[0].spec.getattribute("name") == "beauty"
-
-
-def test_write_behind_writes_the_same_bytes_and_asks_for_each_8_mib_written(tmp_path, monkeypatch):
-    """A durable frame through the OpenEXR bindings: the kernel is asked to start writing back each 8 MiB as
-    it is written (a hint), the file is the same bytes; with --no-fsync, no wrapper at all."""
-    import itertools
-
-    import OpenEXR
-
-    asked = []
-    monkeypatch.setattr(rcommit, "_sync_file_range", lambda: lambda fd, offset, n: asked.append((offset, n)))
-    channels = {c: np.random.default_rng(k).random((1024, 2048)).astype(np.float32) for k, c in enumerate("RGB")}
-    exr = OpenEXR.File({"compression": OpenEXR.NO_COMPRESSION}, channels)
-    with open(tmp_path / "plain.exr", "wb") as f:
-        exr.write(f)
-    with open(tmp_path / "behind.exr", "wb") as f:
-        stream = rcommit.write_behind(f)
-        assert isinstance(stream, rcommit.WriteBehind)
-        exr.write(stream)
-    assert (tmp_path / "behind.exr").read_bytes() == (tmp_path / "plain.exr").read_bytes()
-    size = (tmp_path / "plain.exr").stat().st_size  # 24 MiB of pixels: at least 2 requests, back to back
-    assert len(asked) >= 2 and asked[0][0] == 0 and all(a + n == b for (a, n), (b, _) in itertools.pairwise(asked))
-    assert all(n >= rcommit.WRITE_BEHIND for _, n in asked) and asked[-1][0] + asked[-1][1] <= size
-    monkeypatch.setenv("RELIGHT_NO_FSYNC", "1")
-    with open(tmp_path / "scratch.exr", "wb") as f:
-        assert rcommit.write_behind(f) is f

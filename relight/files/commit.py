@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import functools
 import os
 import re
 import stat
@@ -143,60 +142,6 @@ def durable() -> bool:
     """Whether outputs are fsynced before their rename (and their folder after): yes unless the
     environment has ``RELIGHT_NO_FSYNC=1`` (``relight apply --no-fsync``, for scratch outputs)."""
     return os.environ.get("RELIGHT_NO_FSYNC", "") != "1"
-
-
-WRITE_BEHIND = 8 << 20  # bytes written between two requests to start writing them back
-
-
-class WriteBehind:
-    """A binary file being written, whose data the kernel is asked to start writing back every
-    :data:`WRITE_BEHIND` bytes (Linux's ``sync_file_range``, a hint: it waits for nothing), so that the
-    fsync before the rename waits for the last few MiB rather than the whole file. For writers that take
-    a Python file object (the OpenEXR bindings): :func:`write_behind`."""
-
-    def __init__(self, stream, start_writeback):
-        self._stream, self._start, self._kicked = stream, start_writeback, 0
-
-    def write(self, data) -> int:
-        n = self._stream.write(data)
-        end = self._stream.tell()
-        if end - self._kicked >= WRITE_BEHIND:
-            self._stream.flush()
-            self._start(self._stream.fileno(), self._kicked, end - self._kicked)
-            self._kicked = end
-        return n
-
-    def seek(self, *args) -> int:
-        return self._stream.seek(*args)
-
-    def tell(self) -> int:
-        return self._stream.tell()
-
-    def flush(self) -> None:
-        self._stream.flush()
-
-
-def write_behind(stream):
-    """``stream`` wrapped in :class:`WriteBehind` when outputs are fsynced (:func:`durable`) and the system
-    has ``sync_file_range``; else ``stream`` itself. Measured (docs/benchmarks.md, Run 11): a durable 4K
-    half frame through the bindings, two at a time, about 1.2x faster."""
-    start = _sync_file_range() if durable() else None
-    return WriteBehind(stream, start) if start is not None else stream
-
-
-@functools.lru_cache(maxsize=1)
-def _sync_file_range():
-    """``sync_file_range(fd, offset, nbytes, SYNC_FILE_RANGE_WRITE)`` from the C library, or None (not Linux).
-    No Python module offers it; its result is ignored (a hint)."""
-    import ctypes
-
-    try:
-        call = ctypes.CDLL(None, use_errno=True).sync_file_range
-    except (AttributeError, OSError):
-        return None
-    call.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint]
-    write = 2  # SYNC_FILE_RANGE_WRITE: start writing back the range's dirty pages, wait for none
-    return lambda fd, offset, nbytes: call(fd, offset, nbytes, write)
 
 
 def _check_room(path: Path, expected: int | None) -> None:

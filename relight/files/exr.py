@@ -303,7 +303,7 @@ def relight_file(
     past 65504 is a loss (:mod:`relight.files.outputs`): refused unless ``allow`` has ``overflow``; returns the
     note naming it, or None. ``on_written`` goes to :func:`relight.files.commit.commit`.
     """
-    from relight.files.commit import commit, exists_error, write_behind
+    from relight.files.commit import commit, exists_error
     from relight.files.outputs import Overflow, verdict
 
     src, path = Path(src), Path(dst)
@@ -333,7 +333,7 @@ def relight_file(
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as stream:
             try:
-                exr.write(write_behind(stream))  # the fsync before the rename then waits for the last MiB
+                exr.write(stream)
             except OSError:
                 raise  # the system's reason (No space left on device, ...): commit names the output
             except (RuntimeError, ValueError, TypeError) as exc:
