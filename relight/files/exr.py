@@ -138,12 +138,7 @@ def _relight_flat(channels: dict, names: list[str], recipe, where: str, watch=No
     arrays = [channels[n].pixels for n in names]
     if len({a.shape for a in arrays}) != 1:
         raise UnsupportedInput(f"{where}: colour channels {', '.join(names)} are sampled differently")
-    if _relight_half(arrays, recipe, watch):
-        return
-    if getattr(recipe, "matrix", None) is not None and recipe.any_shape and all(a.dtype == np.float32 for a in arrays):
-        from relight.maths.float_product import relight_float_channels
-
-        relight_float_channels(arrays, recipe.matrix, watch=watch)  # on the planes themselves: no band copied
+    if _relight_by_matrix(arrays, recipe, watch):
         return
     height = arrays[0].shape[0]
     step = ROWS if recipe.any_shape else height  # a light map is an image of the part's size
@@ -155,11 +150,20 @@ def _relight_flat(channels: dict, names: list[str], recipe, where: str, watch=No
                 a[y : y + step] = band[..., k]
 
 
-def _relight_half(arrays: list, recipe, watch=None) -> bool:
-    """Half colour planes relit by one matrix in their own type, in place, in one pass
-    (:mod:`relight.maths.half_product`: no float32 copy, one rounding); False for anything else."""
-    if getattr(recipe, "matrix", None) is None or not recipe.any_shape or any(a.dtype != np.float16 for a in arrays):
+def _relight_by_matrix(arrays: list, recipe, watch=None) -> bool:
+    """Colour planes all half or all float relit by one matrix in their own type, in place, with no
+    interleaved copy (:mod:`relight.maths.half_product`: one rounding; :mod:`relight.maths.float_product`);
+    False for anything else."""
+    kind = arrays[0].dtype
+    if getattr(recipe, "matrix", None) is None or not recipe.any_shape or kind not in (np.float16, np.float32):
         return False
+    if any(a.dtype != kind for a in arrays):  # half beside float: relit in a float32 band
+        return False
+    if kind == np.float32:
+        from relight.maths.float_product import relight_float_channels
+
+        relight_float_channels(arrays, recipe.matrix, watch=watch)
+        return True
     from relight.maths.half_product import relight_half_channels
 
     over = relight_half_channels(*arrays, recipe.matrix)

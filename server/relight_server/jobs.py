@@ -38,7 +38,7 @@ from relight.errors import (
     UsageError,
     safe_text,
 )
-from relight.files.backends import WHOLE_MEMORY
+from relight.files.backends import WHOLE_MEMORY, whole_frame
 from relight.request import RelightRequest
 
 from .limits import Limits
@@ -283,7 +283,6 @@ def decoded_bytes(specs) -> int:
 def working_memory(format_name: str, specs, recipe) -> tuple[int, str]:
     """The estimated peak memory of relighting this file (bytes) and how it is relit (a key of
     :data:`WORKING_MEMORY`); ``recipe`` is the plan of its first colour part, or None."""
-    from relight.files.backends import whole_frame
     from relight.files.stream import streamable
 
     if recipe is not None and recipe.matrix is not None:
@@ -309,8 +308,12 @@ def check_memory(path: str, format_name: str, specs, planner, limits: Limits) ->
     need, how = working_memory(format_name, specs, recipe)
     budget = imagesize_mb(limits) << 20
     if need > budget:
-        ways = {"streamed": "streamed", "whole": "read whole", "matrix": "read whole"}
-        ways["encoded"] = "relit through its encoding"
+        ways = {
+            "streamed": "streamed",
+            "whole": "read whole",
+            "matrix": "read whole",
+            "encoded": "relit through its encoding",
+        }
         raise LimitExceeded(
             f"relighting the file would take about {need >> 20} MiB ({decoded_bytes(specs) >> 20} MiB of pixels "
             f"as float32 in {len(specs)} part(s) and MIP level(s), {ways[how]}); a worker allows {budget >> 20} MiB"
